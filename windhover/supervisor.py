@@ -47,7 +47,7 @@ def _set_pdeathsig() -> None:
         pass  # not Linux: the supervisor's own stop() is then the only guarantee
 
 
-def _background_child() -> None:  # runs in the child between fork and exec
+def background_child() -> None:  # runs in the child between fork and exec
     _set_pdeathsig()
     os.setpgrp()
 
@@ -109,7 +109,7 @@ class Supervisor:
                 stdin=None if c.interactive else subprocess.DEVNULL,
                 stdout=None if c.interactive else out,
                 stderr=None if c.interactive else (subprocess.STDOUT if out else None),
-                preexec_fn=_interactive_child if c.interactive else _background_child,
+                preexec_fn=_interactive_child if c.interactive else background_child,
             )
         finally:
             if out:

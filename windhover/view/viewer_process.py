@@ -11,7 +11,6 @@ drops the oldest data beyond it). ``RERUN_ANALYTICS=0``: no usage reports (there
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import socket
@@ -20,6 +19,8 @@ import time
 import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
+
+from windhover.supervisor import background_child
 
 LOOPBACK = "127.0.0.1"
 START_TIMEOUT_S = 20.0
@@ -42,13 +43,6 @@ def rerun_binary() -> Path:
         raise ViewerError(f"the rerun executable is missing at {exe}")
     return exe
 
-
-def _child_setup() -> None:  # between fork and exec
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-    os.setpgrp()
 
 
 def free_port() -> int:
@@ -112,7 +106,7 @@ def start(web: bool, grpc_port: int = 0, web_port: int = 0, log_path: Path | Non
     env = dict(os.environ, RERUN_ANALYTICS="0")
     out = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL   # noqa: SIM115 - the child's
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=env,
-                            preexec_fn=_child_setup)
+                            preexec_fn=background_child)
     if log_path is not None and not isinstance(out, int):
         out.close()
     vp = ViewerProcess(proc, gp, wp, log_path)

@@ -12,8 +12,6 @@ viewer's address from there when it appears.
 
 from __future__ import annotations
 
-import ctypes
-import signal
 import subprocess
 import sys
 import threading
@@ -21,22 +19,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from windhover.supervisor import python_module
+from windhover.supervisor import background_child, python_module
 
 VIEW_MODES = ("native", "web")
 ROUTER_ENDPOINT = "viewer"
 LOG_NAME = "view.log"
 URL_WAIT_S = 30.0
 
-
-def _child_setup() -> None:  # between fork and exec
-    import os
-
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-    os.setpgrp()
 
 
 def view_argv(spec: Any, mavlink_port: int | None) -> list[str]:
@@ -58,7 +47,7 @@ def start(spec: Any, router: Any) -> subprocess.Popen[bytes] | None:
     log = Path(spec.run_dir) / LOG_NAME
     with open(log, "wb") as out:
         proc = subprocess.Popen(view_argv(spec, port), stdin=subprocess.DEVNULL, stdout=out,
-                                stderr=subprocess.STDOUT, preexec_fn=_child_setup)
+                                stderr=subprocess.STDOUT, preexec_fn=background_child)
     print(f"windhover launch: viewer pid {proc.pid} ({spec.view}; output in {log})", file=sys.stderr, flush=True)
     if spec.view == "web":
         threading.Thread(target=_announce_url, args=(proc, log), daemon=True).start()
