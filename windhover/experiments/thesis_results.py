@@ -6,7 +6,7 @@ was flown with, and when and by which version. The generated sections of docs/ex
 (scripts/gen_docs.py markers, ``windhover.experiments.thesis_results:FUNCTION``) are the claims of
 :mod:`windhover.experiments.thesis_claims` judged on those numbers, and paper-a's sensitivity table.
 
-Regenerate (about 10 minutes on 2 cores, most of it paper-a's sensitivity variants)::
+Regenerate (paper-a alone, with its 23 sensitivity variants, took 23 minutes on a loaded 2-core box)::
 
     python3 -m windhover.experiments.thesis_results [NAME ...]   # re-run and store
     python3 scripts/gen_docs.py                                  # rewrite the generated sections
