@@ -47,6 +47,8 @@ N_AZIMUTH = 12
 APPARENT_MASS_SPAN = 16.0 / 3.0
 DREES_KX_LIMIT = 2.0
 MIN_SPEED = 1e-6   # m/s, floors of the wake-skew expressions (S + V_z, Vh)
+# m^2/s^2 under the momentum mass-flow speed's square root: finite Newton steps at zero thrust and air speed.
+SPEED_EPS2 = 1e-12
 
 
 @dataclass(frozen=True)
@@ -95,7 +97,8 @@ def make_grid(g: RotorGeometry, hover_inflow_ratio: float,
     return Grid(xr * g.radius, w, np.cos(psi), np.sin(psi), F)
 
 
-def make_rotor(g: RotorGeometry, grid: Grid, small_angle: bool = False, drees: bool = True) -> Any:
+def make_rotor(g: RotorGeometry, grid: Grid, small_angle: bool = False, drees: bool = True,
+               rigid: bool = False) -> Any:
     """The rotor's load function ``loads(rho, om, th0, th_lat, th_lon, b_lat, b_lon, ux, uy, uz, p, q, r, v)``.
 
     ``om`` rotor speed relative to the body (rad/s), ``th0`` collective (fixed pitch), blade cyclic
@@ -109,6 +112,9 @@ def make_rotor(g: RotorGeometry, grid: Grid, small_angle: bool = False, drees: b
     ``small_angle``: U_P / U_T for the inflow angle, U_T^2 for the dynamic pressure, linear lift and
     constant drag everywhere (the assumptions of the closed forms 9.21-9.23); ``drees=False``: uniform
     inflow over the azimuth. Both for tests of the limits in which the closed forms must hold.
+    ``rigid``: a rotor without flapping or cyclic pitch (the tail rotor): the cyclic and TPP arguments are
+    ignored (taken as zero) and the terms that carry them are not computed; the flap moments are then the
+    root moments the rigid hub passes to the body.
     """
     R = g.radius
     rr = grid.r[:, None]                     # (nr, 1)
@@ -160,15 +166,20 @@ def make_rotor(g: RotorGeometry, grid: Grid, small_angle: bool = False, drees: b
         # v_r = uy sin - ux cos. Flapping beta = b_lon cos - b_lat sin; its 1/rev rate
         # -om (b_lon sin + b_lat cos); body rates give -(p sin + q cos) per unit radius in U_P.
         v_t = ux * s + uy * c
-        v_r = uy * s - ux * c
-        beta = b_lon * c - b_lat * s
-        row_r = (-(p + om * b_lon)) * s - (q + om * b_lat) * c        # U_P per unit radius
-        row_0 = -uz - beta * v_r                                     # U_P, radius independent
+        if rigid:
+            beta: Any = 0.0
+            row_r = (-p) * s - q * c
+            row_0: Any = -uz
+        else:
+            v_r = uy * s - ux * c
+            beta = b_lon * c - b_lat * s
+            row_r = (-(p + om * b_lon)) * s - (q + om * b_lat) * c        # U_P per unit radius
+            row_0 = -uz - beta * v_r                                     # U_P, radius independent
         row_v = (kx_vh * ux + ky_vh * uy) * c + (ky_vh * ux - kx_vh * uy) * s   # Drees: k . (-v_r, v_t)/Vh
         vcol = v[:, None]
         ut = rr * (om - r) + v_t
         up = vcol + (vcol * xr) * row_v + rr * row_r + row_0
-        theta = (th0 + theta_tw) - (th_lat * cp + th_lon * sp)
+        theta = (th0 + theta_tw) if rigid else (th0 + theta_tw) - (th_lat * cp + th_lon * sp)
         if small_angle:
             vel = ut
             cl = a_l * (theta - up / ut)
@@ -185,8 +196,12 @@ def make_rotor(g: RotorGeometry, grid: Grid, small_angle: bool = False, drees: b
         fn_r = w @ fn                         # (na,): radial integrals
         ftn_r = w @ ftn
         fz = -nb * float(fn_r @ ones_na)
-        fx = nb * (float(fn_r @ (beta * c)) - float(ftn_r @ s))
-        fy = -nb * (float(ftn_r @ c) + float(fn_r @ (beta * s)))
+        if rigid:
+            fx = -nb * float(ftn_r @ s)
+            fy = -nb * float(ftn_r @ c)
+        else:
+            fx = nb * (float(fn_r @ (beta * c)) - float(ftn_r @ s))
+            fy = -nb * (float(ftn_r @ c) + float(fn_r @ (beta * s)))
         torque = nb * float((wr @ ftn) @ ones_na)
         m_psi = wr @ fn                       # flap moment of a blade at each azimuth
         m_cos = two_over_na * float(m_psi @ c)
@@ -195,6 +210,76 @@ def make_rotor(g: RotorGeometry, grid: Grid, small_angle: bool = False, drees: b
         return fx, fy, fz, torque, m_cos, m_sin, dT, v_mean, kx
 
     return loads
+
+
+def make_quasi_steady_inflow(g: RotorGeometry, grid: Grid, iterations: int = 3) -> Any:
+    """The annulus induced velocities at their momentum equilibrium: ``inflow(rho, om, th0, ux, uy, uz, p, q, r)``.
+
+    For a rotor whose dynamic inflow is faster than the simulation step (the Corona's tail rotor: apparent
+    mass 16/3 rho R r against the annulus's momentum and blade-element slopes gives about 600 1/s at hover,
+    |lambda| dt = 3 at 200 Hz, outside RK4's stability region 2.8), the inflow is the state the dynamic
+    inflow of :func:`annulus_inflow_rates` relaxes to within a step: per annulus,
+
+        A(r) - B(r) v = 4 pi rho F r v sqrt(Vh^2 + (uz - v)^2)
+
+    the annulus momentum balance with Prandtl's tip loss F against the azimuth mean of the small-angle,
+    linear-lift element thrust of :func:`make_rotor`'s kinematics (no flapping, no cyclic, uniform pitch
+    ``th0``): A = b rho c a / 2 [th0 (r^2 (Omega - r_s)^2 + Vh^2/2) + uz r (Omega - r_s) + r (p ux + q uy)/2],
+    B = b rho c a / 2 [r (Omega - r_s) - r Vh^2 / (Omega R^2)] (the last term Drees' lateral gradient k_y
+    meeting the edgewise velocity; his k_x averages out). Solved by a FIXED number of Newton steps from the
+    axial closed form of the quadratic (exact in hover, climb and axial descent; Newton on the convex
+    residual converges from above in edgewise flow), so the result is a smooth, pure function for a
+    right-hand side. The loads at this inflow come from the full quadrature (exact angles, drag polar,
+    stall): its annulus thrust differs from A - B v by those effects only (the momentum residual,
+    characterised in tests/physics/test_corona_tail_rotor.py). Returns the (N_RADIAL,) velocities (m/s,
+    along the shaft's +z, i.e. against the thrust)."""
+    # The balance divided by rho: a - b v = m v S with a = kc [...], b = kc [...], m = 4 pi F r. Python floats
+    # over the few annuli: a fifth of the cost of the same arithmetic as numpy calls on 6-element arrays.
+    rr = grid.r.tolist()
+    mom = (4.0 * math.pi * grid.tip_loss * grid.r).tolist()
+    kc = 0.5 * g.blades * g.chord * g.lift_slope
+    r2 = g.radius * g.radius
+    sqrt = math.sqrt
+    asarray = np.asarray
+
+    def inflow(rho: float, om: float, th0: float, ux: float, uy: float, uz: float, p: float, q: float,
+               r: float) -> np.ndarray:
+        vh2 = ux * ux + uy * uy
+        om_rel = om - r
+        c1 = kc * th0 * om_rel * om_rel
+        c2 = kc * (uz * om_rel + 0.5 * (p * ux + q * uy))
+        c3 = kc * 0.5 * th0 * vh2
+        slope = om_rel - (vh2 / (om * r2) if om > MIN_SPEED else 0.0)
+        kb = kc * slope if slope > 0.0 else 0.0
+        e2 = vh2 + SPEED_EPS2
+        out = []
+        for ri, m in zip(rr, mom):
+            a = (c1 * ri + c2) * ri + c3
+            b = kb * ri
+            # Negative thrust is the mirror image (a, uz, v) -> (-a, -uz, -v) of the balance.
+            if a < 0.0:
+                sg, a, w = -1.0, -a, -uz
+            else:
+                sg, w = 1.0, uz
+            # Axial closed form of m v (v - w) + b v = a, without cancellation for either sign of bq.
+            bq = b - m * w
+            disc = sqrt(bq * bq + 4.0 * m * a)
+            v = 2.0 * a / (bq + disc) if bq > 0.0 else (disc - bq) / (2.0 * m)
+            # A root lies in [0, max(w, 0) + sqrt(a / m)] (the residual changes sign there); the Newton steps
+            # are kept inside it, which matters in descent (w > 0), where the residual is not convex.
+            hi = (w if w > 0.0 else 0.0) + sqrt(a / m)
+            for _ in range(iterations):
+                d = w - v
+                sm = sqrt(d * d + e2)
+                t = m * sm + b
+                den = t - m * v * d / sm
+                if den > 0.0:
+                    v -= (v * t - a) / den
+                    v = 0.0 if v < 0.0 else (hi if v > hi else v)
+            out.append(sg * v)
+        return asarray(out)
+
+    return inflow
 
 
 def flap_damping(g: RotorGeometry, grid: Grid) -> float:
@@ -249,5 +334,5 @@ def annulus_inflow_rates(rho: float, grid: Grid, dT: np.ndarray, v: np.ndarray, 
 
 __all__ = [
     "Grid", "N_AZIMUTH", "N_RADIAL", "RotorGeometry", "annulus_inflow_rates", "flap_damping", "flap_rates",
-    "make_grid", "make_rotor",
+    "make_grid", "make_quasi_steady_inflow", "make_rotor",
 ]

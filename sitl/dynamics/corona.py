@@ -33,7 +33,11 @@ Model, per concern (equation numbers of the thesis):
   equals the swash-plate cyclic, as (9.17) assumes;
 * servos: second order; motor: back-EMF/torque constant, resistance of
   winding, ESC and the ground wires, viscous loss; rotor speed as a state;
-* tail rotor: closed-form blade-element/momentum thrust (9.23)-(9.25) at n_t Omega;
+* tail rotor at n_t Omega: NOT the closed forms either: the same quadrature in the tail's shaft frame
+  (side wind, yaw and roll rate as axial flow, head wind and heave as edgewise flow), a rigid hub whose
+  first-harmonic root moments reach the body, and the annulus momentum inflow with tip loss at its
+  equilibrium (:func:`sitl.dynamics.blade_element.make_quasi_steady_inflow`: the tail's dynamic inflow,
+  about 600 1/s, is faster than the 200 Hz step);
 * fuselage drag in the rotor downwash; skid contact from ``rigid_body``.
 
 Sign conventions of the thesis versus ours: our ``longitudinal`` equals the
@@ -60,6 +64,7 @@ from sitl.dynamics.blade_element import (
     flap_damping,
     flap_rates,
     make_grid,
+    make_quasi_steady_inflow,
     make_rotor,
 )
 from sitl.dynamics.rigid_body import GroundParams, rigid_body_rhs, skid_points
@@ -70,9 +75,6 @@ from windlink.frames import Vec3, quat_from_euler
 # flapping model and blade-element theory are meaningless for a stopped rotor.
 FADE_FRACTION = 0.25          # of the hover rotor speed estimate
 REST_TIME_CONSTANT = 0.1      # s, TPP/flybar relaxation to the shaft when the rotor is stopped
-# Regularisation of 1/Omega in the induced torque P_i/Omega (rad/s); at hover the
-# relative change is (EPS/Omega)^2 < 1e-8.
-OMEGA_EPS = 0.02
 # Regularisation of 1/(Omega R) in the advance and inflow ratios (m/s).
 TIP_EPS = 0.01
 
@@ -135,7 +137,7 @@ class FlybarParams:
 
 @dataclass(frozen=True)
 class TailRotorParams:
-    """Tail rotor geared to the main rotor, pitch controlled (blade element + momentum)."""
+    """Tail rotor geared to the main rotor, pitch controlled, rigid hub (blade-element quadrature)."""
 
     radius: float = param("m", 0.01, 1.0)
     chord: float = param("m", 0.002, 0.2)
@@ -148,6 +150,10 @@ class TailRotorParams:
     pitch_min: float = param("rad", -0.6, 0.0)
     pitch_max: float = param("rad", 0.0, 0.6)
     inertia: float = param("kg m^2", 0.0, 0.1)      # about its own shaft
+    # The tail's own blade element (sitl/dynamics/blade_element.py), beyond the closed forms of the autopilot.
+    root_cutout: float = param("1", 0.0, 0.5)       # r0 / R
+    cd2: float = param("1", 0.0, 5.0)               # drag polar C_d = C_d0 + C_d2 alpha^2 (alpha in rad)
+    stall_angle: float = param("rad", 0.05, 0.5)    # lift constant beyond |alpha| = stall angle
 
 
 @dataclass(frozen=True)
@@ -329,11 +335,16 @@ def _make_core(p: Params, skids: tuple[tuple[float, float, float], ...], omega_f
     kbell = 1.0 - kh
     j_main = mr.blades * mr.blade_inertia + fb.inertia
 
-    # Tail rotor.
-    Rt = tr.radius
-    k_t = 0.5 * tr.lift_slope * tr.blades * tr.chord * Rt
-    area_t = math.pi * Rt * Rt
-    q_prof_t = tr.blades * tr.chord * Rt * Rt * tr.cd0 / 8.0
+    # Tail rotor: its own quadrature in the tail's shaft frame (x_t = x, y_t = z, z_t = -y of the body: thrust
+    # -z_t = +y; the blade turns "anticlockwise seen from above" in that frame, which is top blade aft), no
+    # flapping (rigid hub: the first-harmonic flap moments reach the body), quasi-steady annulus inflow.
+    geom_t = RotorGeometry(tr.radius, tr.chord, tr.blades, tr.lift_slope, tr.cd0, tr.cd2, tr.stall_angle,
+                           tr.root_cutout, 0.0, 0.0)
+    tip_t0 = tr.gear_ratio * est.omega * tr.radius
+    grid_t = make_grid(geom_t, math.sqrt(est.thrust_tail / (2.0 * 1.225 * math.pi * tr.radius ** 2)) / tip_t0)
+    loads_t = make_rotor(geom_t, grid_t, rigid=True)
+    inflow_t = make_quasi_steady_inflow(geom_t, grid_t, iterations=2)
+    half_bt = 0.5 * tr.blades
     nt, lt, ht = tr.gear_ratio, tr.arm, tr.height
     tmin, tmax = tr.pitch_min, tr.pitch_max
 
@@ -347,10 +358,8 @@ def _make_core(p: Params, skids: tuple[tuple[float, float, float], ...], omega_f
     zw2 = 2.0 * sv.damping * sv.natural_frequency
     sx_, sy_, sz_ = 0.5 * fu.area_x, 0.5 * fu.area_y, 0.5 * fu.area_z
     inv_rest = 1.0 / REST_TIME_CONSTANT
-    eps2 = OMEGA_EPS * OMEGA_EPS
     tip_eps2 = TIP_EPS * TIP_EPS
     sqrt = math.sqrt
-    inflow = solve_inflow
 
     def core(t: float, x: Sequence[float], u: Sequence[float], env: Env, diag: bool = False) -> Any:
         rho = env.rho
@@ -387,15 +396,29 @@ def _make_core(p: Params, skids: tuple[tuple[float, float, float], ...], omega_f
         ux = bx - q_ * hh
         uy = by + r_ * hx + p_ * hh
         uz = bz - q_ * hx
+        # ---- tail rotor at r = (-lt, 0, -ht), thrust along +y, induced flow along -y. Hub air velocity and
+        # body rates in the tail's frame (x_t, y_t, z_t) = (x, z, -y): side wind, yaw rate (l_T r) and the
+        # roll rate reach it as axial flow, a head wind and the heave as edgewise flow.
+        omt = nt * om_p
+        tux = bx - q_ * ht
+        tuy = by - r_ * lt + p_ * ht
+        tuz = bz + q_ * lt
         v_ann = asarray(x[I_INFLOW:I_INFLOW + n_in], dtype=float)
+        v_t = inflow_t(rho, omt, s_tl, tux, tuz, -tuy, p_, r_, -q_)
         fxm, fym, fzm, qm, m_cos, m_sin, d_thrust, vi, kx = loads(
             rho, om_p, th0, th_lat, th_lon, b_lat, b_lon, ux, uy, uz, p_, q_, r_, v_ann)
+        fxt, fyt, fzt, qt, mct, mst, _, vit, _ = loads_t(
+            rho, omt, s_tl, 0.0, 0.0, 0.0, 0.0, tux, tuz, -tuy, p_, r_, -q_, v_t)
         if f < 1.0:
             # Spinning up or stopped: blade-element theory of a rotating blade fades out (a parked rotor
             # is held by the motor's cogging; its blades' drag is in the fuselage areas).
             fxm, fym, fzm, qm, m_cos, m_sin, d_thrust = (f * fxm, f * fym, f * fzm, f * qm, f * m_cos,
                                                          f * m_sin, f * d_thrust)
+            fxt, fyt, fzt, qt, mct, mst = f * fxt, f * fyt, f * fzt, f * qt, f * mct, f * mst
         thrust = -fzm
+        thrust_t = -fzt
+        # Rigid tail hub: the blades' root moments, -(b/2) (M_s, M_c) about (x_t, y_t) = body (x, z).
+        mxt, mzt = -half_bt * mst, -half_bt * mct
         vh2 = ux * ux + uy * uy
         dv_ann = annulus_inflow_rates(rho, grid, d_thrust, v_ann, vh2, uz, R)
         wzv = uz - vi                          # (9.1): lambda Omega R with the mean induced velocity
@@ -411,22 +434,6 @@ def _make_core(p: Params, skids: tuple[tuple[float, float, float], ...], omega_f
         dc_lat = -f * p_ + inv_tau_s * (s_lat - c_lat)
         dc_lon = f * q_ + inv_tau_s * (s_lon - c_lon)
 
-        # ---- tail rotor at r = (-lt, 0, -ht), thrust along +y, induced flow along -y.
-        omt = nt * om_p
-        tip_t = omt * Rt
-        tux = bx - q_ * ht
-        tuy = by - r_ * lt + p_ * ht
-        tuz = bz + q_ * lt
-        wax = -tuy
-        vh2t = (tux * tux + tuz * tuz) * f
-        kmt = rho * k_t
-        t0t = kmt * (s_tl * (tip_t * tip_t / 3.0 + 0.5 * vh2t) + 0.5 * tip_t * wax)
-        kbt = 0.5 * kmt * tip_t
-        vit = inflow(t0t, kbt, 2.0 * rho * area_t, vh2t, wax)
-        thrust_t = t0t - kbt * vit
-        qt = (rho * q_prof_t * (tip_t * tip_t + 4.65 * vh2t)
-              + thrust_t * (vit - wax) * omt / (omt * omt + eps2))
-
         # ---- drive: ESC duty -> motor current (no regenerative braking) -> shaft torque.
         wm = ng * om
         cur = (duty * vs - ke * wm) / rtot
@@ -439,16 +446,17 @@ def _make_core(p: Params, skids: tuple[tuple[float, float, float], ...], omega_f
         fz_air = bz - vi * f
         speed = sqrt(bx * bx + by * by + fz_air * fz_air)
         cq = -rho * speed
-        fx = fxm + cq * sx_ * bx
+        fx = fxm + fxt + cq * sx_ * bx
         fy = fym + thrust_t + cq * sy_ * by
-        fz = fzm + cq * sz_ * fz_air
+        fz = fzm + fyt + cq * sz_ * fz_air
 
         # ---- moments about the CoM: r x F of both hubs, hub stiffness, rotor reaction.
-        tx = hh * fym + kbeta * b_lat + ht * thrust_t
-        ty = -hh * fxm - hx * fzm - kbeta * b_lon
+        tx = hh * fym + kbeta * b_lat + ht * thrust_t + mxt
+        ty = -hh * fxm - hx * fzm - kbeta * b_lon - ht * fxt + lt * fyt
         # Yaw: the shaft torque that drives the main rotor (Q + J_main Omega_dot) reacts on
         # the body (rotor turns anticlockwise seen from above: reaction nose right).
-        tz = hx * fym + qm + j_main * omd - lt * thrust_t
+        yaw_tail = mzt - lt * thrust_t
+        tz = hx * fym + qm + j_main * omd + yaw_tail
 
         if diag:
             return {
@@ -457,6 +465,11 @@ def _make_core(p: Params, skids: tuple[tuple[float, float, float], ...], omega_f
                 "force_main_y_N": fym,
                 "drees_kx": kx,
                 "thrust_tail_N": thrust_t,
+                "force_tail_x_N": fxt,
+                "force_tail_z_N": fyt,
+                "moment_tail_hub_x_Nm": mxt,
+                "moment_tail_hub_z_Nm": mzt,
+                "yaw_moment_tail_Nm": yaw_tail,
                 "torque_main_Nm": qm,
                 "torque_tail_Nm": qt,
                 "induced_velocity_m_s": vi,

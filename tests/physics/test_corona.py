@@ -314,9 +314,12 @@ def _skid_depth(model, x):
     return max(x[2] + body_to_ned(x[6:10], s)[2] for s in model.skids)
 
 
-def test_takeoff_hover_land(model):
+def test_takeoff_hover_land(model, hover):
     """Spin up on the skids, climb to 1 m, hover, descend at 0.3 m/s, touch down, motor off."""
     h = model.hover
+    # The proportional height loop holds 1 m only about its throttle offset: the trimmed hover's throttle
+    # (the closed-form estimate is 0.024 low since the tail got its quadrature: 0.24 m of droop).
+    thr_hover = hover.controls["throttle"]
     x = model.initial_state((0.0, 0.0, 0.0), 0.0, True)
     dt = 1.0 / model.rate_hz
     env = Env()
@@ -330,7 +333,7 @@ def test_takeoff_hover_land(model):
         else:
             href, vref = (0.5 * (t - 2.0), 0.5) if t < 4.0 else ((1.0, 0.0) if t < 7.0 else
                                                                   (1.0 - 0.3 * (t - 7.0), -0.3))
-            thr = h.throttle + (2.0 * (href - alt) + 3.0 * (vref + x[5])) / 20.0
+            thr = thr_hover + (2.0 * (href - alt) + 3.0 * (vref + x[5])) / 20.0
         if touchdown is not None and t > touchdown + 0.5:
             thr = 0.0
         phi_ref = -0.075 + (-0.3 * x[4] - 0.2 * x[1]) / 9.8
@@ -361,12 +364,31 @@ def test_takeoff_hover_land(model):
 
 
 def test_step_cost(model, hover):
-    """The blade-element quadrature (numpy on a 6 x 12 grid, about 70 us per right-hand side on this
-    project's 2-core box) makes an RK4 step about 0.4 ms: 200 Hz still runs > 10x real time. Re-characterised
-    when the plant got its own rotor model (it was 25 us with the closed forms, bound 250 us); the bound is
-    loose (shared CI cores) but catches a per-node Python loop (~5x slower)."""
+    """The blade-element quadratures (numpy on a 6 x 12 grid for each rotor, about 110 us per right-hand side
+    on this project's 2-core box, 1.6 x the closed-form tail's: bench/corona_tail.py) make an RK4 step about
+    0.5 ms: 200 Hz still runs > 8x real time. Re-characterised when the plant got its own rotor model (it was
+    25 us with the closed forms, bound 250 us); the bound is loose (shared CI cores) but catches a per-node
+    Python loop (~5x slower). Not re-bounded for the tail's quadrature: it fails only on a box loaded well
+    beyond its cores (load average 10 on 2 cores: 2.4 ms)."""
     fwd = solve_trim(model, speed=5.0)
     x, u, env = fwd.state, fwd.u, Env()
     n = 500
     cost = min(timeit.repeat(lambda: step(model.rhs, 0.0, x, u, env, 0.005), number=n, repeat=5)) / n
     assert cost < 1.5e-3
+
+
+def test_performance_numbers_are_what_they_claim(model):
+    """windhover.experiments.corona_performance (docs/airframes/corona.md "Numbers"): the static thrust is a
+    full-throttle equilibrium (supply power = V_s i at duty 1, rotor speed above hover) above the weight; the
+    documented 3.76 m/s climb limit is where the throttle saturates (3.70 m/s trims near full throttle,
+    3.85 m/s has no trim)."""
+    from sitl.trim import TrimError
+    from windhover.experiments import corona_performance as CP
+
+    st = CP.static_thrust(model, seconds=1.5)     # 4 rotor-speed time constants (0.35 s)
+    assert 1.3 < st["thrust_over_weight"] < 2.0
+    assert st["supply_power_W"] == pytest.approx(model.params.drive.supply_voltage * st["current_A"], rel=1e-3)
+    assert st["rotor_speed_rad_s"] > model.hover.omega
+    assert solve_trim(model, speed=3.70, flight_path=math.pi / 2).u[0] > 0.98
+    with pytest.raises(TrimError):
+        solve_trim(model, speed=3.85, flight_path=math.pi / 2)

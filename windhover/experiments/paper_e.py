@@ -242,6 +242,91 @@ def model_error_markdown(rows: list[dict[str, float]] | None = None) -> str:
     return "\n".join(out) + "\n"
 
 
+# The tail's winds: at the nose (the gust test's), from the right (the tail rotor "climbs": more pitch) and
+# from the left (it "descends" into its own wake: momentum theory's vortex-ring region near 1-2 v_h).
+TAIL_WIND_DIRECTIONS = {"head": (-1.0, 0.0), "right": (0.0, -1.0), "left": (0.0, 1.0)}
+
+
+def tail_model_error_rows(winds: tuple[float, ...] = MODEL_ERROR_WINDS) -> list[dict[str, Any]]:
+    """The tail rotor of the plant against the closed forms (9.23)-(9.29) applied to the tail, trimmed in wind.
+
+    The feedforward leaves the tail to the feedback (sec. 9.4: "control of the tail will be neglected"); what
+    it knows of the tail is :func:`autopilot.control.rotor_model.tail_torque` (thrust Q_M / l_T, momentum
+    inflow, its torque on the drive). For each direction of :data:`TAIL_WIND_DIRECTIONS` and speed the plant
+    is trimmed (heading north); at its trimmed tail pitch, tail rotor speed and tail hub air velocity (tail
+    frame x_t = x, y_t = z, z_t = -y of the body) the closed forms give the thrust and yaw moment -l_T T
+    (``*_model``) next to the plant's quadrature (``*_plant``: thrust, and the yaw moment with the rigid hub's
+    moment), the pitch the closed forms need for the plant's thrust (the inversion 9.29-9.30 a tail
+    feedforward would make) and the feedforward's tail torque for the plant's main-rotor torque."""
+    from autopilot.control import rotor_model as RM
+    from sitl.airframe import load_airframe
+    from sitl.trim import TrimError, solve_trim
+    from windlink.frames import ned_to_body
+
+    m = load_airframe(AIRFRAME)
+    nom = nominal_from_model(m)
+    tr_p = m.params.tail_rotor
+    tail_nom = nom.tail.rotor
+    rows: list[dict[str, Any]] = []
+    for direction, (dn, de) in TAIL_WIND_DIRECTIONS.items():
+        for w in winds:
+            if w == 0.0 and direction != "head":
+                continue
+            wind = (dn * w, de * w, 0.0)
+            try:
+                tr = solve_trim(m, wind_ned=wind)
+            except TrimError as exc:
+                rows.append({"direction": direction, "wind_m_s": w, "trim_error": str(exc),
+                             "saturated": ", ".join(exc.saturated) or "?"})
+                continue
+            o, x = tr.outputs, tr.state
+            bx, by, bz = ned_to_body(x[6:10], (x[3] - wind[0], x[4] - wind[1], x[5] - wind[2]))
+            p_, q_, r_ = x[10], x[11], x[12]
+            tux, tuy, tuz = bx - q_ * tr_p.height, by - r_ * tr_p.arm + p_ * tr_p.height, bz + q_ * tr_p.arm
+            om_t = o["tail_rotor_speed_rad_s"]
+            pitch = tr.u[3]
+            ro = RM.rotor(tail_nom, RHO, om_t, pitch, 0.0, 0.0, tux, tuz, -tuy)
+            t_plant = o["thrust_tail_N"]
+            vh2 = tux * tux + tuz * tuz
+            vi_need = RM.solve_induced(t_plant, 0.0, 2.0 * RHO * tail_nom.area, vh2, -tuy)
+            pitch_model = RM.collective_for_thrust(tail_nom, RHO, t_plant, vi_need, om_t, 0.0, 0.0, tux, tuz, -tuy)
+            rows.append({
+                "direction": direction, "wind_m_s": w,
+                "tail_pitch_plant_rad": pitch, "tail_pitch_model_rad": pitch_model,
+                "thrust_tail_plant_N": t_plant, "thrust_tail_model_N": ro.thrust,
+                "yaw_moment_plant_Nm": o["yaw_moment_tail_Nm"], "yaw_moment_model_Nm": -nom.tail.arm * ro.thrust,
+                "torque_tail_plant_Nm": o["torque_tail_Nm"],
+                "torque_tail_model_Nm": RM.tail_torque(nom, o["rotor_speed_rad_s"], o["torque_main_Nm"], tux, tuy, tuz),
+                "induced_tail_plant_m_s": o["induced_velocity_tail_m_s"], "induced_tail_model_m_s": ro.vi,
+            })
+    return rows
+
+
+def tail_model_error_markdown(rows: list[dict[str, Any]] | None = None) -> str:
+    """:func:`tail_model_error_rows` as the tail table of docs/airframes/corona.md "Model error"."""
+    rows = rows if rows is not None else tail_model_error_rows()
+    deg = 180.0 / math.pi
+    out = ["| wind from, m/s | tail pitch (deg) | thrust plant / model at that pitch (N) "
+           "| yaw moment plant / model (N m) | pitch for the plant's thrust: model (deg) "
+           "| tail torque plant / feedforward (N m) | tail inflow plant / model (m/s) |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "trim_error" in r:
+            out.append(f"| {r['direction']} {r['wind_m_s']:.0f} | no trim within the control limits "
+                       f"(saturated: {r['saturated']}) | | | | | |")
+            continue
+        out.append(
+            f"| {r['direction']} {r['wind_m_s']:.0f} | {r['tail_pitch_plant_rad'] * deg:.2f} "
+            f"| {r['thrust_tail_plant_N']:.3f} / {r['thrust_tail_model_N']:.3f} "
+            f"({_pct(r['thrust_tail_plant_N'], r['thrust_tail_model_N'])}) "
+            f"| {r['yaw_moment_plant_Nm']:.4f} / {r['yaw_moment_model_Nm']:.4f} "
+            f"| {r['tail_pitch_model_rad'] * deg:.2f} "
+            f"| {r['torque_tail_plant_Nm']:.5f} / {r['torque_tail_model_Nm']:.5f} "
+            f"({_pct(r['torque_tail_plant_Nm'], r['torque_tail_model_Nm'])}) "
+            f"| {r['induced_tail_plant_m_s']:.2f} / {r['induced_tail_model_m_s']:.2f} |")
+    return "\n".join(out) + "\n"
+
+
 # --------------------------------------------------------------------------- paired campaigns
 
 FLOOR_DEV_M = 1.2
@@ -305,6 +390,8 @@ if __name__ == "__main__":
         print(write_nominal())
     if "--model-error" in sys.argv:
         print(model_error_markdown(), end="")
+        print()
+        print(tail_model_error_markdown(), end="")
     if "--pair-campaigns" in sys.argv:
         # --pair-campaigns NAME FB_DIR FF_DIR FF_EXT_DIR: campaigns of the same scenario, uncertainty and seed.
         i = sys.argv.index("--pair-campaigns")
