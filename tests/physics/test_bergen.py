@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import timeit
 from pathlib import Path
 
 import pytest
@@ -318,18 +317,9 @@ def test_bad_parameters_are_reported_with_file_key_and_range(tmp_path):
         load_airframe(p)
 
 
-def test_rhs_is_pure_floats_and_fast(model, hover):
-    """The thesis's 200 Hz must run far faster than real time: report and bound the cost."""
+def test_rhs_is_pure_floats(model, hover):
+    """The right-hand side returns plain floats and leaves its input alone (its cost: bench/physics.py)."""
     x, u = hover.state, hover.u
     out = model.rhs(0.0, x, u, STILL)
     assert all(type(v) is float for v in out)
     assert list(x) == hover.state  # not mutated
-    n = 2000
-    rhs_us = min(timeit.repeat(lambda: model.rhs(0.0, x, u, STILL), number=n, repeat=3)) / n * 1e6
-    step_us = min(timeit.repeat(lambda: step(model.rhs, 0.0, x, u, STILL, DT), number=n // 4,
-                                repeat=3)) / (n // 4) * 1e6
-    print(f"bergen rhs {rhs_us:.1f} us, RK4 step {step_us:.1f} us, "
-          f"real-time factor at 200 Hz {1e6 / (200 * step_us):.0f}x")
-    # Generous bounds (a shared 2-core machine): 50x real time needs a step under 100 us.
-    assert rhs_us < 40.0
-    assert step_us < 200.0

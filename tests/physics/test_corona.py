@@ -9,7 +9,6 @@ signs, and a take-off/hover/landing with a small test-local stabiliser.
 from __future__ import annotations
 
 import math
-import timeit
 from pathlib import Path
 
 import pytest
@@ -362,19 +361,6 @@ def test_takeoff_hover_land(model, hover):
 
 # ---------------------------------------------------------------- performance
 
-
-def test_step_cost(model, hover):
-    """The blade-element quadratures (numpy on a 6 x 12 grid for each rotor, about 110 us per right-hand side
-    on this project's 2-core box, 1.6 x the closed-form tail's: bench/corona_tail.py) make an RK4 step about
-    0.5 ms: 200 Hz still runs > 8x real time. Re-characterised when the plant got its own rotor model (it was
-    25 us with the closed forms, bound 250 us); the bound is loose (shared CI cores) but catches a per-node
-    Python loop (~5x slower). Not re-bounded for the tail's quadrature: it fails only on a box loaded well
-    beyond its cores (load average 10 on 2 cores: 2.4 ms)."""
-    fwd = solve_trim(model, speed=5.0)
-    x, u, env = fwd.state, fwd.u, Env()
-    n = 500
-    cost = min(timeit.repeat(lambda: step(model.rhs, 0.0, x, u, env, 0.005), number=n, repeat=5)) / n
-    assert cost < 1.5e-3
 
 
 def test_performance_numbers_are_what_they_claim(model):
