@@ -373,7 +373,27 @@ def paper_f_flight(spec: CampaignSpec, seed: int, run_dir: Path) -> dict[str, An
         from windhover.experiments.paper_f_batched import error_metrics
 
         m = error_metrics(f"{type(exc).__name__}: {exc}", rel)
+    else:
+        # The flight does not stop at the engines' divergence bound; judge it by the same bound (a vehicle
+        # flown 200 m away has not held, whatever its last-30 s numbers).
+        gone = flight_divergence(run_dir)
+        if gone is not None:
+            m = {**m, "diverged_at_s": gone, "rms_last30_m": None, "max_last30_m": None}
     return run_record(seed, m)
+
+
+def flight_divergence(run_dir: Path) -> float | None:
+    """The first time of a paper-f flight's truth log at which it left the campaign engines' bound
+    (|position error| > paper_f.DIVERGE_POS_M on an axis, or q0 < paper_f.DIVERGE_Q0), else None."""
+    import numpy as np
+
+    from sitl.log import load_run
+    from windhover.experiments import paper_f as F
+
+    tr = load_run(run_dir / "sitl")["truth"]
+    err = np.maximum.reduce([np.abs(tr["pn"]), np.abs(tr["pe"]), np.abs(tr["pd"] + F.HOVER_ALT_M)])
+    bad = np.nonzero((err > F.DIVERGE_POS_M) | (tr["q0"] < F.DIVERGE_Q0))[0]
+    return float(tr["t_us"][bad[0]]) * 1e-6 if bad.size else None
 
 
 def _chunk_fn(spec: CampaignSpec) -> Callable[..., list[dict[str, Any]]]:

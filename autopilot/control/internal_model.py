@@ -25,6 +25,11 @@ Desired attitude (10.31, 10.32), with D_i = K_d d_hat_i the estimated force::
     q_d = -K_d D~_1 [d_hat_y, d_hat_x],   D~_1 = s [[q0, -q3], [-q3, -q0]],
     s = (1 - sat_c(2 q1^2 + 2 q2^2)) / (2 (q0^2 + q3^2) (g M_0 + u))
 
+with the tilt factors (1 - sat_c(.)) = cos(theta) and q0^2 + q3^2 = cos^2(theta/2) taken at the
+desired attitude itself (``qd_exact``, the default; the printed form takes them at the measured q):
+then ||q_d|| = sin(theta_d / 2), tan(theta_d) = K_d ||d_hat|| / (g M_0 + u), in closed form
+(:func:`desired_attitude`).
+
 (the printed "d_0" in D~_1 is d~_0.) Nested saturations (10.28, 10.29, Paper F's P_1, P_2;
 zeta_1 = integrals of y, x and eta_q = integral of q3)::
 
@@ -34,7 +39,7 @@ zeta_1 = integrals of y, x and eta_q = integral of q3)::
 
 Angular-velocity reference (10.35) and torque (10.23, 10.25)::
 
-    omega_d = Q_d0 q_d',  q_r = q* + q_d,
+    omega_d = Q_d0 q_d',  q_r = q* + q_d  (horizontal part bounded by ``qr_max``),
     v = A_0(T_M)^{-1} (K_P (q_r - q) - K_P K_D (omega - omega_d) - B_0(T_M)).
 
 Where the extracted text is garbled
@@ -63,6 +68,14 @@ Departures, each a documented choice
   q_d is clipped the horizontal internal models are frozen (anti-windup) and q_d' is the
   derivative of the clipped q_d (its tangential part), so omega_d stays the rate of q_d.
 * The measured quaternion is flipped to q0 >= 0 (same rotation), the hemisphere of Prop. 5.
+* ``qd_exact``: D~_1 of (10.32) is evaluated at q_d, not at the measured q. The thesis's D_0 = D_1^{-1}
+  inverts the force map at the current attitude; both agree at the equilibrium q = q_d, but with the
+  measured q the map from d_hat to q_d feeds the attitude back (d q_d / d q = -1.3 x at the 56 deg a
+  -30 % mass plant needs in the sec. 10.4 wind, 0 at hover) and the light plants settle into metre-size
+  limit cycles (docs/experiments.md, paper-f, "Robustness over the +-30 % box").
+* ``qr_max`` bounds the horizontal part of q_r = q* + q_d (scaled along itself): q* (up to lambda3)
+  on top of a q_d near ``qd_max`` would otherwise ask for more than 80 deg of tilt in the start
+  transient, where the flapping limits cannot stop the roll.
 * Mode ``measured`` (Fig. 10.3): the measured disturbance replaces the internal models,
   u = d_z + k2 (z' + k1 z) and q_d = -D~_1 (d_y, d_x); d' comes from a filtered derivative.
 
@@ -158,6 +171,36 @@ def omega_desired(qd1: Num, qd2: Num, dqd1: Num, dqd2: Num, eps_tilde: float = 0
     )
 
 
+def desired_attitude(
+    fx: Num, fy: Num, dfx: Num, dfy: Num, num: Num, dnum: Num, q0: Num, q3: Num, dq0: Num, dq3: Num,
+    ops: Any = SCALAR,
+) -> tuple[Num, Num, Num, Num]:
+    """q_d = -D~_1 (f_y, f_x) of (10.31)-(10.32) with D~_1 at the desired attitude, and its derivative.
+
+    (f_x, f_y) = K_d d_hat the force to cancel, ``num`` = g M_0 + u > 0 the vertical thrust the
+    vertical loop asks for (10.15), (q0, q3) the measured yaw part (only its direction enters), the
+    ``d*`` their time derivatives. With cos(theta) and cos^2(theta/2) of (10.32) at q_d, the thrust
+    T = num / cos(theta_d) tilted by theta_d gives the horizontal force num tan(theta_d) = ||f||: the
+    fixed point of (10.32), in closed form. With R = sqrt(num^2 + ||f||^2),
+    sin(theta_d / 2) / ||f|| = 1 / sqrt(2 R (R + num)), so
+
+        q_d1 = -s (q0 f_y - q3 f_x),  q_d2 = s (q3 f_y + q0 f_x),  s = 1 / sqrt(2 R (R + num) (q0^2 + q3^2)),
+
+    which is (10.32)'s s = (1 - 2||q||^2) / (2 (q0^2 + q3^2) num) at ||f|| -> 0 (hover) and has no
+    singularity but num = 0.
+    """
+    r2 = q0 * q0 + q3 * q3
+    rf = ops.sqrt(num * num + fx * fx + fy * fy)
+    drf = (num * dnum + fx * dfx + fy * dfy) / rf
+    s = 1.0 / ops.sqrt(2.0 * rf * (rf + num) * r2)
+    ds = s * (-0.5 * (drf / rf + (drf + dnum) / (rf + num)) - (q0 * dq0 + q3 * dq3) / r2)
+    qd1 = -s * (q0 * fy - q3 * fx)
+    qd2 = s * (q3 * fy + q0 * fx)
+    dqd1 = -ds * (q0 * fy - q3 * fx) - s * (dq0 * fy + q0 * dfy - dq3 * fx - q3 * dfx)
+    dqd2 = ds * (q3 * fy + q0 * fx) + s * (dq3 * fy + q3 * dfy + dq0 * fx + q0 * dfx)
+    return qd1, qd2, dqd1, dqd2
+
+
 # --- internal-model design -------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -243,7 +286,13 @@ class ImGains:
     ``k3, k4`` (horizontal g_st), ``K_d``, ``K`` = (K1, K2, K3),
     ``lam`` = (lambda1, lambda2, lambda3), ``K_P`` [N m], ``K_D`` [s] (per body axis or scalar),
     ``eps_tilde`` (0: exact eps~ = q_d0), ``tau_zdd`` [s] z'' filter, ``tau_dist`` [s] filter of
-    the measured-disturbance derivative, ``qd_max``, ``thrust_floor`` [N], ``psi2_init``.
+    the measured-disturbance derivative, ``qd_max``, ``thrust_floor`` [N], ``psi2_init``,
+    ``qd_exact`` (D~_1 at q_d: :func:`desired_attitude`; False: at the measured q, as printed),
+    ``qr_max`` (bound on the horizontal part of q_r; None: unbounded).
+
+    Saturation levels (lambda3 0.6, qd_max 0.5, qr_max 0.45) from the box screening of
+    docs/experiments.md (paper-f, "Robustness over the +-30 % box"): a -30 % mass plant needs
+    ||q_d|| up to 0.469 (56 deg) in the sec. 10.4 wind, and q* the authority of lambda3 for the start.
     """
 
     im_poles: tuple[float, ...] = (-1.0, -1.0, -1.0, -1.0, -1.0)
@@ -257,16 +306,18 @@ class ImGains:
     k4: float = 23.2
     K_d: float = 1.0
     K: tuple[float, float, float] = (0.58, 1.244, 0.372)
-    lam: tuple[float, float, float] = (1.0, 1.5, 0.3)
+    lam: tuple[float, float, float] = (1.0, 1.5, 0.6)
     K_P: Vec3 = (120.0, 230.0, 100.0)
     K_D: Vec3 = (0.055, 0.055, 0.08)
     eps_tilde: float = 0.0
     tau_zdd: float = 0.05
     tau_dist: float = 0.05
-    qd_max: float = 0.35
+    qd_max: float = 0.5
     thrust_floor: float = 1.0
     psi2_init: tuple[float, ...] | None = None
     mode: str = "adaptive"
+    qd_exact: bool = True
+    qr_max: float | None = 0.45
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K_P", _tuple3(self.K_P))
@@ -296,6 +347,8 @@ class ImGains:
                     raise ValueError(f"ImGains.{name}[{i}] = {v!r}: must be a finite number > 0")
         if not 0.0 < self.qd_max < 1.0:
             raise ValueError(f"ImGains.qd_max = {self.qd_max!r}: allowed range (0, 1)")
+        if self.qr_max is not None and not 0.0 < self.qr_max < 1.0:
+            raise ValueError(f"ImGains.qr_max = {self.qr_max!r}: allowed range (0, 1), or None (unbounded)")
         if not 0.0 <= self.eps_tilde < 1.0:
             raise ValueError(f"ImGains.eps_tilde = {self.eps_tilde!r}: allowed [0, 1) (0: exact q_d0)")
         if self.psi2_init is not None and len(self.psi2_init) != n - 1:
@@ -499,13 +552,16 @@ class ImLaw:
         dnum_s = ops.where(floor, 0.0, du)
 
         # Desired attitude (10.31-10.32) and its derivative.
-        r2 = q0 * q0 + q3 * q3
-        s = den / (2.0 * r2 * num_s)
-        ds = s * (-dsq / den - dnum_s / num_s - 2.0 * (q0 * dq0 + q3 * dq3) / r2)
-        qd1 = -s * (q0 * fy - q3 * fx)
-        qd2 = s * (q3 * fy + q0 * fx)
-        dqd1 = -ds * (q0 * fy - q3 * fx) - s * (dq0 * fy + q0 * dfy - dq3 * fx - q3 * dfx)
-        dqd2 = ds * (q3 * fy + q0 * fx) + s * (dq3 * fy + q3 * dfy + dq0 * fx + q0 * dfx)
+        if k.qd_exact:
+            qd1, qd2, dqd1, dqd2 = desired_attitude(fx, fy, dfx, dfy, num_s, dnum_s, q0, q3, dq0, dq3, ops)
+        else:
+            r2 = q0 * q0 + q3 * q3
+            s = den / (2.0 * r2 * num_s)
+            ds = s * (-dsq / den - dnum_s / num_s - 2.0 * (q0 * dq0 + q3 * dq3) / r2)
+            qd1 = -s * (q0 * fy - q3 * fx)
+            qd2 = s * (q3 * fy + q0 * fx)
+            dqd1 = -ds * (q0 * fy - q3 * fx) - s * (dq0 * fy + q0 * dfy - dq3 * fx - q3 * dfx)
+            dqd2 = ds * (q3 * fy + q0 * fx) + s * (dq3 * fy + q3 * dfy + dq0 * fx + q0 * dfx)
         nqd = ops.sqrt(qd1 * qd1 + qd2 * qd2)
         windup = nqd > k.qd_max
         scale = k.qd_max / ops.where(windup, nqd, k.qd_max)   # exactly 1 unless clipped
@@ -521,6 +577,11 @@ class ImLaw:
         # Nested saturations (10.28-10.29) and the reference quaternion (10.27).
         qs = nested_saturation(pos, vel, st.eta_x, st.eta_y, st.eta_q, k.K, k.lam, ops)
         qr1, qr2, qr3 = qs[0] + qd1, qs[1] + qd2, qs[2]
+        if k.qr_max is not None:
+            # ||(q_r1, q_r2)|| <= qr_max, along itself (exactly 1 unless clipped); omega_d stays q_d's rate.
+            nqr = ops.sqrt(qr1 * qr1 + qr2 * qr2)
+            sc_r = k.qr_max / ops.where(nqr > k.qr_max, nqr, k.qr_max)
+            qr1, qr2 = qr1 * sc_r, qr2 * sc_r
 
         # Torque (10.25) and its inversion on the nominal model (10.23).
         kp, kpkd = k.K_P, self.kpkd

@@ -12,6 +12,7 @@ from autopilot.control.internal_model import (
     InternalModelController,
     Measurement,
     design_internal_model,
+    desired_attitude,
     nested_saturation,
     omega_desired,
     psi_for_frequencies,
@@ -229,6 +230,80 @@ def test_omega_d_is_the_exact_inverse_kinematics_with_eps_qd0():
         w_c = omega_desired(qd1, qd2, dqd1, dqd2, eps_tilde=0.99)
         if abs(q[0] - 0.99) > 0.02:
             assert np.max(np.abs(np.array(w_c) - w)) > 1e-4
+
+
+# --- q_d (10.31-10.32) with D~_1 at the desired attitude (ImGains.qd_exact) -----------------
+
+def _printed_qd(fx: float, fy: float, num: float, q: tuple[float, float, float, float]) -> tuple[float, float]:
+    """(10.32) as printed: D~_1 at the attitude q (c = 0.5 not reached here)."""
+    q0, q1, q2, q3 = q
+    s = (1.0 - 2.0 * (q1 * q1 + q2 * q2)) / (2.0 * (q0 * q0 + q3 * q3) * num)
+    return -s * (q0 * fy - q3 * fx), s * (q3 * fy + q0 * fx)
+
+
+def test_desired_attitude_is_the_fixed_point_of_the_printed_form():
+    # At q = (q_d, with the measured yaw direction) the printed (10.32) returns q_d itself: the two forms
+    # agree at the equilibrium, whatever the yaw; the measured attitude only enters by its yaw.
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        fx, fy = rng.uniform(-60.0, 60.0, size=2)
+        num = rng.uniform(30.0, 130.0)
+        psi = rng.uniform(-math.pi, math.pi)
+        e0, e3 = math.cos(psi / 2), math.sin(psi / 2)
+        qd1, qd2, _, _ = desired_attitude(fx, fy, 0.0, 0.0, num, 0.0, 0.9 * e0, 0.9 * e3, 0.0, 0.0)
+        rr = math.sqrt(1.0 - qd1 * qd1 - qd2 * qd2)
+        np.testing.assert_allclose(_printed_qd(fx, fy, num, (rr * e0, qd1, qd2, rr * e3)), (qd1, qd2),
+                                   rtol=1e-12, atol=1e-14)
+
+
+def test_desired_attitude_tilts_the_thrust_onto_the_force():
+    # Level yaw: the thrust T = num / cos(theta_d) along -z of the body at q_d (rotation matrix, not the
+    # formula) has vertical part num and horizontal part -(f_x, f_y): the estimated force is cancelled.
+    rng = np.random.default_rng(12)
+    for _ in range(200):
+        fx, fy = rng.uniform(-60.0, 60.0, size=2)
+        num = rng.uniform(30.0, 130.0)
+        qd1, qd2, _, _ = desired_attitude(fx, fy, 0.0, 0.0, num, 0.0, 1.0, 0.0, 0.0, 0.0)
+        q = (math.sqrt(1.0 - qd1 * qd1 - qd2 * qd2), qd1, qd2, 0.0)
+        r = np.array(rotation_matrix(q))
+        thrust = num / (1.0 - 2.0 * (qd1 * qd1 + qd2 * qd2))
+        f_ned = r @ np.array([0.0, 0.0, -thrust])
+        np.testing.assert_allclose(f_ned, (-fx, -fy, -num), rtol=1e-10, atol=1e-9)
+    # At hover (small force) the printed form at the level attitude gives the same q_d to first order.
+    qd = desired_attitude(0.3, -0.2, 0.0, 0.0, 96.0, 0.0, 1.0, 0.0, 0.0, 0.0)[:2]
+    np.testing.assert_allclose(qd, _printed_qd(0.3, -0.2, 96.0, (1.0, 0.0, 0.0, 0.0)), rtol=1e-5)
+
+
+def test_desired_attitude_derivative_matches_finite_differences():
+    # q_d' (for omega_d, 10.35) against central differences along a smooth path of every input.
+    def path(t: float) -> tuple[float, ...]:
+        psi = 0.7 * math.sin(0.9 * t)
+        return (40.0 * math.sin(1.3 * t), -50.0 * math.cos(0.8 * t), 70.0 + 25.0 * math.sin(2.1 * t),
+                math.cos(psi / 2) * 0.95, math.sin(psi / 2) * 0.95)
+
+    h = 1e-6
+    for t in np.linspace(0.0, 6.0, 25):
+        fx, fy, num, q0, q3 = path(t)
+        d = [(a - b) / (2 * h) for a, b in zip(path(t + h), path(t - h))]
+        out = desired_attitude(fx, fy, d[0], d[1], num, d[2], q0, q3, d[3], d[4])
+        fd = [(a - b) / (2 * h) for a, b in zip(
+            desired_attitude(*path(t + h)[:2], 0.0, 0.0, path(t + h)[2], 0.0, *path(t + h)[3:], 0.0, 0.0)[:2],
+            desired_attitude(*path(t - h)[:2], 0.0, 0.0, path(t - h)[2], 0.0, *path(t - h)[3:], 0.0, 0.0)[:2])]
+        np.testing.assert_allclose(out[2:], fd, rtol=1e-5, atol=1e-7)
+
+
+def test_reference_attitude_is_bounded_by_qr_max():
+    # Far off the reference with a large estimated force, q* (up to lambda3) + q_d would exceed qr_max.
+    g = ImGains()
+    ctrl = InternalModelController(NOM, g)
+    st = ctrl.initial_state()
+    st = type(st)(st.xi_z, st.psi2, (60.0,) + st.xi_x[1:], (-60.0,) + st.xi_y[1:])
+    m = Measurement((-30.0, 30.0, 0.0), (-5.0, 5.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    _, out = ctrl.step(st, m, 0.01)
+    assert g.qr_max is not None
+    assert math.hypot(out.q_r[0], out.q_r[1]) == pytest.approx(g.qr_max, rel=1e-12)
+    _, free = InternalModelController(NOM, ImGains(qr_max=None)).step(st, m, 0.01)
+    assert math.hypot(free.q_r[0], free.q_r[1]) > g.qr_max + 0.03
 
 
 # --- the internal model reproduces a sinusoidal disturbance (10.16-10.19) ---------------------

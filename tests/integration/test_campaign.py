@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from autopilot.control.internal_model import ImGains
 from windhover import campaign as cp
 from windhover.experiments import paper_f as pf
 from windhover.experiments.paper_f_batched import error_metrics, simulate_batch
@@ -27,6 +28,12 @@ pytestmark = pytest.mark.process
 
 T_END = 32.0
 RUNS = 10
+# At +-50 % two of these ten 32 s runs diverge (seeds 0 and 5), so the reference holds both outcomes; at
+# +-30 % none does since the box design of ImGains (docs/experiments.md, paper-f).
+U = 0.5
+# The design before the box screening (q_d as printed, lambda3 0.3, qd_max 0.35, no q_r bound): at 3 x the
+# thesis wind its seed-29 run raises in the torque inversion (10.23), the error path compared below.
+PRE_BOX = ImGains(lam=(1.0, 1.5, 0.3), qd_max=0.35, qr_max=None, qd_exact=False)
 
 
 def _close(a: Any, b: Any, rel: float = 1e-9, where: str = "") -> None:
@@ -47,7 +54,7 @@ def _close(a: Any, b: Any, rel: float = 1e-9, where: str = "") -> None:
 
 
 def _spec(**kw: Any) -> cp.CampaignSpec:
-    args: dict[str, Any] = {"scenario": "paper-f", "uncertainty": 0.3, "runs": RUNS, "t_end_s": T_END}
+    args: dict[str, Any] = {"scenario": "paper-f", "uncertainty": U, "runs": RUNS, "t_end_s": T_END}
     args.update(kw)
     return cp.CampaignSpec(**args)
 
@@ -72,22 +79,22 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.mark.slow
 def test_batched_matches_scalar_per_run() -> None:
     """The vectorised batch gives each vehicle the metrics of the scalar direct-mode run,
-    including one that diverges (seed 3 at +-30 %) while the others fly on."""
-    for case, seeds in (("adapt_on", [0, 3, 7]), ("measured", [2]), ("adapt_off", [5])):
-        batch = simulate_batch(case, seeds, t_end=T_END, perturb=0.3)
+    including one that diverges (seed 5 at +-50 %) while the others fly on."""
+    for case, seeds, u in (("adapt_on", [1, 5, 7], U), ("measured", [2], 0.3), ("adapt_off", [5], 0.3)):
+        batch = simulate_batch(case, seeds, t_end=T_END, perturb=u)
         for s, mb in zip(seeds, batch):
-            ms = dict(pf.simulate(case, seed=s, t_end=T_END, perturb=0.3).metrics)
+            ms = dict(pf.simulate(case, seed=s, t_end=T_END, perturb=u).metrics)
             ms.pop("wall_s")
             _close(mb, ms, where=f"{case} seed {s}")
         if case == "adapt_on":
             assert batch[1]["diverged_at_s"] is not None and batch[0]["diverged_at_s"] is None
-    # 3 x the thesis wind: seed 29's scalar run raises in the torque inversion (10.23) and
-    # seed 4 diverges; the batch reports the same error and the same divergence.
-    batch = simulate_batch("adapt_on", [29, 4], t_end=T_END, perturb=0.3, wind_scale=3.0)
+    # 3 x the thesis wind, the pre-box design: seed 29's scalar run raises in the torque inversion
+    # (10.23) and seed 4 diverges; the batch reports the same error and the same divergence.
+    batch = simulate_batch("adapt_on", [29, 4], t_end=T_END, perturb=0.3, wind_scale=3.0, gains=PRE_BOX)
     with pytest.raises(ZeroDivisionError) as exc:
-        pf.simulate("adapt_on", seed=29, t_end=T_END, perturb=0.3, wind_scale=3.0)
+        pf.simulate("adapt_on", seed=29, t_end=T_END, perturb=0.3, wind_scale=3.0, gains=PRE_BOX)
     assert batch[0] == error_metrics(f"ZeroDivisionError: {exc.value}", pf.perturbation(29, 0.3))
-    ms = dict(pf.simulate("adapt_on", seed=4, t_end=T_END, perturb=0.3, wind_scale=3.0).metrics)
+    ms = dict(pf.simulate("adapt_on", seed=4, t_end=T_END, perturb=0.3, wind_scale=3.0, gains=PRE_BOX).metrics)
     ms.pop("wall_s")
     assert ms["diverged_at_s"] is not None
     _close(batch[1], ms, where="wind x3 seed 4")
@@ -96,7 +103,7 @@ def test_batched_matches_scalar_per_run() -> None:
 @pytest.mark.slow
 def test_resume_after_kill_completes_identically(tmp_path: Path, reference: Path) -> None:
     d = tmp_path / "camp"
-    cmd = windhover_argv("campaign", "--scenario", "paper-f", "--uncertainty", "0.3", "--runs", str(RUNS),
+    cmd = windhover_argv("campaign", "--scenario", "paper-f", "--uncertainty", str(U), "--runs", str(RUNS),
                "--t-end", str(T_END), "--workers", "1", "--engine", "scalar", "--out", str(d),
                "--no-progress", "--json")
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -143,7 +150,7 @@ def test_refuses_a_directory_made_for_another_campaign(tmp_path: Path) -> None:
     res = subprocess.run(windhover_argv("campaign", "--scenario", "paper-f", "--uncertainty", "0.1", "--runs", "2",
                               "--t-end", str(T_END), "--out", str(d)), cwd=REPO, capture_output=True,
                          text=True, timeout=60)
-    assert res.returncode == 2 and "uncertainty 0.3" in res.stderr and "uncertainty 0.1" in res.stderr
+    assert res.returncode == 2 and f"uncertainty {U}" in res.stderr and "uncertainty 0.1" in res.stderr
     assert not list((d / cp.RUNS_DIR).glob("*.json"))  # nothing was flown into it
     foreign = tmp_path / "foreign"
     foreign.mkdir()
@@ -178,7 +185,7 @@ def test_summary_recomputed_from_run_files(reference: Path) -> None:
     assert [r["seed"] for r in runs] == list(range(RUNS))     # seed = base_seed + index
     for r in runs:
         # The perturbation is the seeded uniform draw, one per parameter, within +-30 %.
-        draw = np.random.default_rng(r["seed"]).uniform(-0.3, 0.3, len(pf.UNCERTAIN))
+        draw = np.random.default_rng(r["seed"]).uniform(-U, U, len(pf.UNCERTAIN))
         assert list(r["perturbation"]) == list(pf.UNCERTAIN)
         assert np.array_equal(list(r["perturbation"].values()), draw)
         if r["success"]:

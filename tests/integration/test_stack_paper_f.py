@@ -47,7 +47,7 @@ def test_paper_f_scenario_file_matches_the_experiment():
     assert all(vicon[k]["value"] == 0.0 for k in ("latency", "pos_noise", "att_noise"))
 
 
-PERTURBED_SEED = 4   # seed 3 (mass -25 %) diverges in direct mode; 4 holds in every case (mass +26.6 %)
+PERTURBED_SEED = 4   # holds in every case (mass +26.6 %); a heavy plant, as the light ones failed before the box design
 
 
 @pytest.fixture(scope="module")

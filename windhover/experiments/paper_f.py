@@ -49,7 +49,7 @@ from autopilot.control.cascade_pid import CascadePid, CascadePidGains
 from autopilot.control.internal_model import ImGains, InternalModelController, Measurement
 from autopilot.control.simple_nominal import NominalParams
 from sitl.airframe import apply_overrides, load_airframe
-from sitl.dynamics.base import Env
+from sitl.dynamics.base import Env, G
 from sitl.integrate import BlowUpError, step
 from sitl.wind.exosystem import thesis_preset
 from windlink.elementwise import SCALAR
@@ -133,6 +133,28 @@ def perturbed_model(nominal_model: Any, rel: dict[str, float]) -> Any:
         rate_hz: float
 
     return build(p2, _H(nominal_model.name + "-perturbed", nominal_model.rate_hz))
+
+
+def required_q_d(mass_ratio: float, t_end: float = T_END_S, dt: float = 0.01, wind_scale: float = 1.0) -> float:
+    """The largest ||q_d|| = sin(theta / 2) the sec. 10.4 wind asks of a plant of mass ``mass_ratio`` x M_0
+    over a flight of ``t_end`` s: the tilt theta that cancels d exactly, tan(theta) = |d_xy| / (r M_0 g + d_z)
+    (NED: d_z > 0 pushes down; (10.15) makes g M_0 + u -> g M + d_z). A necessary condition of the
+    design, not an outcome: the internal-model path holds the equilibrium only if qd_max >= this value, the
+    reference q_r = q* + q_d reaches it only if qr_max >= it, and (10.15) compensates the tilt only while
+    2 ||q||^2 < c (Prop. 5's region)."""
+    if not (math.isfinite(mass_ratio) and mass_ratio > 0.0):
+        raise ValueError(f"required_q_d mass_ratio = {mass_ratio!r}: must be a finite number > 0")
+    if not (math.isfinite(t_end) and t_end > 0.0 and math.isfinite(dt) and 0.0 < dt <= t_end):
+        raise ValueError(f"required_q_d t_end = {t_end!r} s, dt = {dt!r} s: need 0 < dt <= t_end")
+    params = load_airframe(AIRFRAME).params
+    wind = thesis_preset(wind_scale)
+    d = np.array([wind.force(k * dt) for k in range(int(round(t_end / dt)) + 1)])
+    vertical = mass_ratio * params.body.mass * G + d[:, 2]
+    if not np.all(vertical > 0.0):
+        raise ValueError(f"required_q_d mass_ratio = {mass_ratio!r}: d_z lifts the plant (|d_z| >= M g, "
+                         "the singularity of (10.32))")
+    theta = np.arctan2(np.hypot(d[:, 0], d[:, 1]), vertical)
+    return float(np.max(np.sin(0.5 * theta)))
 
 
 def controller_for(case: str, nominal: NominalParams, gains: ImGains | None = None,

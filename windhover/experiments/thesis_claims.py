@@ -146,6 +146,10 @@ def _a(fig: int) -> str:
 _A_MODEL = ("the thesis's model (ref. [11]), LQR weights and roof record are not published; "
             "docs/experiments.md, 'Paper A explained'")
 
+# adapt_on's x and y: Fig. 10.5 rests on Prop. 6, whose gain inequalities our gains violate (docs/experiments.md)
+IM_WHY = ("on the seed's plant; Prop. 6's gain conditions do not hold for these gains, the +-30 % box is the "
+          "campaign's (docs/experiments.md, paper-f)")
+
 CLAIMS: dict[str, tuple[Claim, ...]] = {
     "paper-a": tuple(dataclasses.replace(c, compare="ff") for c in (
         Claim("Imp x (eq. 5.7)", 17.0, _a(10), "imp_pct.x", within(15.0), "the x wind's own axis: "
@@ -218,9 +222,9 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
               "adapt_off.rms_last30_m.z", holds("<", 0.1), "T_M's other terms (10.40) stabilise z", "m",
               compare="adapt"),
         Claim("adaptation on: x, y to a small neighbourhood (x)", "small neighbourhood", "Fig. 10.5 (line 2490)",
-              "adapt_on.max_last30_m.x", holds("<", 0.2), "Proposition 6", "m", compare="adapt"),
+              "adapt_on.max_last30_m.x", holds("<", 0.2), IM_WHY, "m", compare="adapt"),
         Claim("adaptation on: x, y to a small neighbourhood (y)", "small neighbourhood", "Fig. 10.5 (line 2490)",
-              "adapt_on.max_last30_m.y", holds("<", 0.2), "Proposition 6", "m", compare="adapt"),
+              "adapt_on.max_last30_m.y", holds("<", 0.2), IM_WHY, "m", compare="adapt"),
         Claim("adaptation on: z converges to zero", "z -> 0", "Fig. 10.5 (line 2490)", "adapt_on.rms_last30_m.z",
               holds("<", 0.02), "the vertical internal model", "m", compare="adapt"),
     ),
