@@ -2,7 +2,8 @@
 
     windhover launch [--scenario lab] [--no-console] [--out DIR] [ports ...]
     windhover launch --headless --scenario NAME [--clock lockstep] [--airframe A] [--controller C]
-                     [--feedforward off|trim|inversion] [--compare ff|adapt|nominal] [--json] [--out DIR]
+                     [--feedforward off|trim|inversion] [--compare ff|adapt|nominal] [--workers K] [--json]
+                     [--out DIR]
 
 Interactive (the main job): ``windhover sitl`` (the default lab, real time),
 ``windhover autopilot`` and the console (``windhover gcs``) as children of one
@@ -27,7 +28,9 @@ HOLD at its initial position (``windhover autopilot --start-hold``); one that
 starts on the floor is armed and taken off by the autopilot itself as soon as
 its pre-arm checks pass (``windhover autopilot --takeoff H``), so a lockstep
 run stays deterministic. ``--script`` adds ground-station commands (timed on
-the wall clock).
+the wall clock). The cases of a lockstep ``--compare`` fly at once, ``--workers`` stacks at a time, each
+on its own ports (:func:`fly_headless_cases`): a lockstep flight is the same to the last bit however the
+machine schedules it, and one stack keeps only about half a core busy (its processes wait for each other).
 """
 
 from __future__ import annotations
@@ -41,8 +44,10 @@ import os
 import signal
 import socket
 import sys
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -96,6 +101,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="headless: fly each case of the experiment (ff: without and with feedforward; "
                         "adapt: paper-f's adaptation off / on and the PID on direct mode's perturbed "
                         "plant of --seed; nominal: the same on the airframe file's plant)")
+    p.add_argument("--workers", type=int, default=None, metavar="K",
+                   help="headless --compare: stacks flying at once (default: lockstep, one per case up to twice "
+                        "the CPU count; realtime, 1: its timing is the subject); concurrent cases get their own "
+                        "free ports and no external ground-station output")
     p.add_argument("--seed", type=int, default=0, help="seed of every random source (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated seconds (default: the scenario's)")
@@ -171,6 +180,25 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 def resolve_ports(zenoh: int | None, rc: int, gcs: int) -> Ports:
     z = None if zenoh is None else zenoh or free_port(socket.SOCK_STREAM)
     return Ports(z, rc or free_port(socket.SOCK_DGRAM), gcs)
+
+
+def case_ports(n: int) -> list[Ports]:
+    """``n`` sets of free loopback ports for stacks that fly at once (a Zenoh TCP port and an RC UDP port each,
+    no external ground-station output): every socket is held until all are chosen, so no two stacks get
+    the same port (the race until a child binds its port is :func:`free_port`'s)."""
+    held: list[socket.socket] = []
+    try:
+        out = []
+        for _ in range(n):
+            z, rc = socket.socket(socket.AF_INET, socket.SOCK_STREAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            held += [z, rc]
+            z.bind(("127.0.0.1", 0))
+            rc.bind(("127.0.0.1", 0))
+            out.append(Ports(z.getsockname()[1], rc.getsockname()[1], 0))
+        return out
+    finally:
+        for sock in held:
+            sock.close()
 
 
 def zenoh_endpoint(ports: Ports) -> str:
@@ -345,8 +373,89 @@ class FlightRun:
     info: dict[str, Any]
 
 
+class _Stops:
+    """The supervisors of the stacks flying now: a stop request (a signal, another case's failure) reaches
+    each of them once, and a stack that starts after it is stopped at once; a second signal ends every
+    child at once (:meth:`Supervisor.escalate`), as for one stack."""
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()   # re-entrant: the signal handler runs in the main thread, which may hold it
+        self._sups: list[Supervisor] = []
+        self.reason: str | None = None
+
+    def add(self, sup: Supervisor) -> None:
+        with self._lock:
+            self._sups.append(sup)
+            if self.reason is not None:
+                sup.request_stop(self.reason)
+
+    def stop(self, reason: str) -> None:
+        """Stop every stack (nothing more if they are being stopped already)."""
+        with self._lock:
+            if self.reason is None:
+                self.reason = reason
+                for sup in self._sups:
+                    sup.request_stop(reason)
+
+    def on_signal(self, signum: int, frame: Any) -> None:
+        with self._lock:
+            if self.reason is None:
+                self.stop(f"signal {signal.Signals(signum).name}")
+            else:
+                for sup in self._sups:
+                    sup.escalate()
+
+
+_HEADLESS_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
 def fly_headless(spec: StackSpec, timeout_s: float, quiet: bool = False) -> FlightRun:
     """Run one stack until the simulator ends the scenario; raise LaunchError otherwise."""
+    stops = _Stops()
+    with _signals(stops.on_signal, _HEADLESS_SIGNALS):
+        return _fly_stack(spec, timeout_s, quiet, stops)
+
+
+def default_workers(clock: str, cases: int) -> int:
+    """Stacks flying at once by default: lockstep, one per case up to twice the CPU count (a lockstep stack
+    flies the same to the last bit however it is scheduled, and keeps only about half a core busy: its two
+    processes wait for each other over the wire; measured on a 2-core machine, paper-e-crosswind's three
+    cases took 0.55 of their wall time in CPU one after the other); real time, one (its timing is the
+    subject, and stacks sharing the cores would be late)."""
+    return max(1, min(cases, 2 * (os.cpu_count() or 1))) if clock == "lockstep" else 1
+
+
+def fly_headless_cases(specs: Sequence[StackSpec], timeout_s: float, quiet: bool = False,
+                       workers: int | None = None) -> list[FlightRun]:
+    """Fly the cases of one comparison, ``workers`` stacks at a time (None: :func:`default_workers`), each
+    to its own run directory; flown at once they get their own ports (:func:`case_ports`) and no external
+    ground-station output, and one live view is shown at a time (``view`` flies them one after the other).
+    The first case to fail stops the others, and its LaunchError is raised; a signal stops them all."""
+    n = default_workers(specs[0].clock, len(specs)) if workers is None and specs else (workers or 1)
+    if any(s.view for s in specs):
+        n = 1
+    if n <= 1 or len(specs) <= 1:
+        return [fly_headless(s, timeout_s, quiet) for s in specs]
+    import dataclasses
+
+    specs = [dataclasses.replace(s, ports=p) for s, p in zip(specs, case_ports(len(specs)))]
+    stops = _Stops()
+    with _signals(stops.on_signal, _HEADLESS_SIGNALS), ThreadPoolExecutor(min(n, len(specs))) as pool:
+        futures = [pool.submit(_fly_stack, s, timeout_s, quiet, stops) for s in specs]
+        first = wait(futures, return_when=FIRST_EXCEPTION)
+        failed = [f for f in first.done if f.exception() is not None]
+        if failed:
+            stops.stop(f"another case failed ({failed[0].exception()!s:.80})")
+        wait(futures)
+    if failed:
+        exc = failed[0].exception()
+        assert exc is not None
+        raise exc
+    return [f.result() for f in futures]
+
+
+def _fly_stack(spec: StackSpec, timeout_s: float, quiet: bool, stops: _Stops) -> FlightRun:
+    """One stack until the simulator ends the scenario (or ``stops`` says so); LaunchError otherwise."""
     from windhover.view import with_stack as view_stack
 
     router = _router(spec, want_console=spec.script is not None)
@@ -355,20 +464,16 @@ def fly_headless(spec: StackSpec, timeout_s: float, quiet: bool = False) -> Flig
     try:
         console_port = router.endpoint("console").port if spec.script is not None else None
         sup = Supervisor(children(spec, router.vehicle_port, console_port))
-
-        def _stop(signum: int, frame: Any) -> None:
-            sup.request_stop(f"signal {signal.Signals(signum).name}")
-
-        with _signals(_stop, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
-            try:
-                router.start()
-                sup.start()
-                viewer = view_stack.start(spec, router)
-                info_path = write_info(spec, sup, router)
-                outcome = sup.wait(until=t0 + timeout_s)
-            finally:
-                sup.stop()
-                view_stack.stop(viewer)
+        stops.add(sup)   # before anything starts: a stop requested during start-up still stops it
+        try:
+            router.start()
+            sup.start()
+            viewer = view_stack.start(spec, router)
+            info_path = write_info(spec, sup, router)
+            outcome = sup.wait(until=t0 + timeout_s)
+        finally:
+            sup.stop()
+            view_stack.stop(viewer)
     finally:
         router.close()
     wall = time.monotonic() - t0
@@ -590,6 +695,9 @@ def run(args: argparse.Namespace) -> int:
                           f"--headless needs a scenario; valid names: {', '.join(list_scenarios())}")
     if args.compare and not args.headless:
         raise ConfigError("--compare", "compare", "only with --headless")
+    if args.workers is not None and (not args.headless or args.workers < 1):
+        raise ConfigError("--workers", "workers",
+                          f"value {args.workers}: a number of stacks >= 1, with --headless only")
     if args.timeout is not None and not (args.timeout > 0):
         raise ConfigError("--timeout", "timeout", f"value {args.timeout!r} must be > 0 s")
     why = check_speed(args.speed)
@@ -629,7 +737,8 @@ def run(args: argparse.Namespace) -> int:
     redirect = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
     try:
         with redirect:
-            result = X.run(base, res, compare=args.compare, timeout_s=timeout, fly=fly_headless, quiet=args.json)
+            result = X.run(base, res, compare=args.compare, timeout_s=timeout, fly=fly_headless, quiet=args.json,
+                           fly_cases=lambda specs, t, quiet: fly_headless_cases(specs, t, quiet, args.workers))
     except (LaunchError, X.StackExperimentError) as exc:
         print(f"windhover launch: error: {exc}", file=sys.stderr)
         return EXIT_CHILD_FAILED

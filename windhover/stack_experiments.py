@@ -654,11 +654,14 @@ def stack_counters(flight_dir: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------- the run
 
 def run(base: Any, res: Any, compare: str | None, timeout_s: float, fly: Callable[..., Any],
-        quiet: bool = False, mode: str = "stack", figures: bool = False) -> ExperimentResult:
+        quiet: bool = False, mode: str = "stack", figures: bool = False,
+        fly_cases: Callable[[list[Any], float, bool], list[Any]] | None = None) -> ExperimentResult:
     """Fly every case with ``fly`` (the launcher's ``fly_headless`` through the processes, or direct
     mode's ``windhover.direct.fly_spec``, passed in so that this module and the launcher do not import
-    each other) and build the report: the metrics, and under ``metadata`` how it was flown (``mode``,
-    the wall time per case and the processes' counters under ``stack``).
+    each other), or all of them with ``fly_cases`` (specs, timeout, quiet -> flights in that order: the
+    launcher's ``fly_headless_cases``, which flies lockstep cases at once), and build the report: the
+    metrics, and under ``metadata`` how it was flown (``mode``, the wall time per case and the processes'
+    counters under ``stack``).
 
     ``base`` is the :class:`windhover.launch.StackSpec` of the command line, ``res`` its
     :class:`windhover.launch.Resolved` names; ``figures`` draws the experiment's figures into the
@@ -678,9 +681,7 @@ def run(base: Any, res: Any, compare: str | None, timeout_s: float, fly: Callabl
     if exp is not None and exp.setup is not None:
         base.run_dir.mkdir(parents=True, exist_ok=True)
         shared, ap_args = exp.setup(base.run_dir, base.seed)
-    dirs: dict[str, Path] = {}
-    wall: dict[str, float] = {}
-    counters: dict[str, Any] = {}
+    specs: dict[str, Any] = {}
     for case, params in cases.items():
         spec = dataclasses.replace(base, run_dir=base.run_dir / case if len(cases) > 1 else base.run_dir,
                                    params={**base.params, **shared, **params},
@@ -692,10 +693,14 @@ def run(base: Any, res: Any, compare: str | None, timeout_s: float, fly: Callabl
 
             spec = dataclasses.replace(spec, scenario=str(with_plant(base.scenario, plant,
                                                                      spec.run_dir / "scenario.toml")))
-        flight = fly(spec, timeout_s, quiet=quiet)
-        dirs[case] = spec.run_dir
-        wall[case] = flight.wall_s
-        counters[case] = stack_counters(spec.run_dir)
+        specs[case] = spec
+    if fly_cases is not None:
+        flights = dict(zip(specs, fly_cases(list(specs.values()), timeout_s, quiet)))
+    else:
+        flights = {case: fly(spec, timeout_s, quiet=quiet) for case, spec in specs.items()}
+    dirs = {case: spec.run_dir for case, spec in specs.items()}
+    wall = {case: flights[case].wall_s for case in specs}
+    counters = {case: stack_counters(spec.run_dir) for case, spec in specs.items()}
     if exp is not None and exp.evaluate is not None:
         metrics, table = exp.evaluate(dirs)
     else:

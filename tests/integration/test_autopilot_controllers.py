@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import re
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,7 @@ from autopilot.vehicle import load_airframe_info
 from windlink.frames import quat_from_euler, quat_mul
 
 from support import assert_frame_per_tick, fan, fly_mission, gust_events, hold_errors, mast_anemometer, write_scenario
+from support.flights_at_once import FlownAtOnce, selected
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -425,15 +426,50 @@ def _bergen_gust_scenario(tmp: Path) -> Path:
                      fan((2.5, 0.0, -1.3)) + mast_anemometer((-1.2, 0.0, -1.3)))
 
 
+def _lockstep_flights() -> dict[str, tuple[str, Callable[[Path], dict]]]:
+    """The module's lockstep missions: flight -> (the test that judges it, the flight in a directory)."""
+    flights: dict[str, tuple[str, Callable[[Path], dict]]] = {
+        "bg": ("test_bergen_lqr_holds_in_fan_gusts",
+               lambda tmp: fly(tmp, "bg", "bergen", _bergen_gust_scenario(tmp), gusts=GUSTS)),
+        "bgff": ("test_bergen_lqr_trim_feedforward_in_fan_gusts",
+                 lambda tmp: fly(tmp, "bgff", "bergen", _bergen_gust_scenario(tmp), params={"CTL_FF": 1},
+                                 gusts=GUSTS)),
+        "si": ("test_simple_internal_model_holds_in_exosystem",
+               lambda tmp: fly(tmp, "si", "simple", _simple_scenario(tmp), params={"CTL_FB": 2, "IM_GAIN": 5})),
+        "sw": ("test_simple_pid_to_internal_model_in_flight",
+               lambda tmp: fly(tmp, "sw", "simple", _simple_scenario(tmp), switch=(5.0, "CTL_FB", 2.0))),
+    }
+    for bump_s in BUMP_S:
+        flights[f"bs{int(bump_s)}"] = (
+            f"test_bergen_feedforward_switch_in_flight[{bump_s}]",
+            lambda tmp, b=bump_s: fly(tmp, f"bs{int(b)}", "bergen", _bergen_steady_scenario(tmp),
+                                      params={"CTL_BUMP_S": b, "CTL_FF": 1}, switch=(15.0, "CTL_FF", 0.0)))
+    for fb in STILL_FB:
+        flights[f"still{fb}"] = (
+            f"test_simple_flapping_does_not_chatter_in_still_air[{fb}]",
+            lambda tmp, fb=fb: fly(tmp, f"still{fb}", "simple", _scenario(tmp / "simple_still.toml", "simple", 300.0),
+                                   params={"CTL_FB": fb}))
+    return flights
+
+
+@pytest.fixture(scope="module")
+def flights(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> FlownAtOnce[dict]:
+    """The lockstep missions of the selected tests, flown at once (support/flights_at_once.py: each test
+    judges its own flight; the real-time test flies after them, alone)."""
+    todo = _lockstep_flights()
+    names = selected(request, {f: test for f, (test, _) in todo.items()})
+    dirs = {f: tmp_path_factory.mktemp(f) for f in names}   # here: the factory is not thread-safe
+    return FlownAtOnce({f: (lambda f=f: todo[f][1](dirs[f])) for f in names})
+
+
 @pytest.mark.slow
 @pytest.mark.process
-def test_bergen_lqr_holds_in_fan_gusts(tmp_path: Path) -> None:
+def test_bergen_lqr_holds_in_fan_gusts(flights: FlownAtOnce[dict]) -> None:
     """bergen, LQR only, in the fan's gusts: the hold error within the BERGEN_* bounds, and the gusts did move it."""
-    t0 = time.time()
-    res = fly(tmp_path, "bg", "bergen", _bergen_gust_scenario(tmp_path), gusts=GUSTS)
+    res = flights["bg"]
     check_mission(res)
     err = hold_errors(res)
-    print(f"bergen lqr, gusts: {err}, wall {time.time() - t0:.1f} s")
+    print(f"bergen lqr, gusts: {err}")
     assert res["summary"]["controller"] == "lqr, feedforward off"
     assert err["span_s"] >= HOLD_S - 0.05
     lab = res["run"].groups["lab"]
@@ -445,10 +481,10 @@ def test_bergen_lqr_holds_in_fan_gusts(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.process
-def test_bergen_lqr_trim_feedforward_in_fan_gusts(tmp_path: Path) -> None:
+def test_bergen_lqr_trim_feedforward_in_fan_gusts(flights: FlownAtOnce[dict]) -> None:
     """bergen, LQR + trim feedforward (5.6) on the mast anemometer, in the fan's gusts: the hold error within
     the BERGEN_FF_* bounds (vertically much better than feedback only, horizontally worse: docs/flight-tests.md)."""
-    res = fly(tmp_path, "bgff", "bergen", _bergen_gust_scenario(tmp_path), params={"CTL_FF": 1}, gusts=GUSTS)
+    res = flights["bgff"]
     check_mission(res)
     err = hold_errors(res)
     print(f"bergen lqr + trim ff, gusts: {err}")
@@ -458,6 +494,7 @@ def test_bergen_lqr_trim_feedforward_in_fan_gusts(tmp_path: Path) -> None:
 
 
 STEADY_WIND = -6.0   # m/s north: a 6 m/s head wind from the north, inside the surrogate's fit range
+BUMP_S = (1.0, 0.0)  # CTL_BUMP_S of the two in-flight switches: bumpless, and the plain switch
 
 
 def _bergen_steady_scenario(tmp: Path) -> Path:
@@ -471,13 +508,12 @@ velocity_ned = {{ value = [{STEADY_WIND}, 0.0, 0.0], unit = "m/s", source = "tes
 
 @pytest.mark.slow
 @pytest.mark.process
-@pytest.mark.parametrize("bump_s", [1.0, 0.0])
-def test_bergen_feedforward_switch_in_flight(tmp_path: Path, bump_s: float) -> None:
+@pytest.mark.parametrize("bump_s", BUMP_S)
+def test_bergen_feedforward_switch_in_flight(flights: FlownAtOnce[dict], bump_s: float) -> None:
     """Uniform 6 m/s head wind, CTL_FF 1 -> 0 by PARAM_SET 15 s into the hold: bumpless (CTL_BUMP_S 1) the
     controls' 5-tick mean moves by < 25 % of u_ff = T(-6) - T(0), with CTL_BUMP_S 0 by about all of it; and
     the LQR's steady offset is smaller with the feedforward (Paper A's claim; docs/flight-tests.md)."""
-    res = fly(tmp_path, f"bs{int(bump_s)}", "bergen", _bergen_steady_scenario(tmp_path),
-              params={"CTL_BUMP_S": bump_s, "CTL_FF": 1}, switch=(15.0, "CTL_FF", 0.0))
+    res = flights[f"bs{int(bump_s)}"]
     check_mission(res)
     assert res["summary"]["controller_switches"] == 1
     assert res["summary"]["controller"] == "lqr, feedforward off"
@@ -555,10 +591,10 @@ start = {{ value = 0.0, unit = "s", source = "test" }}
 
 @pytest.mark.slow
 @pytest.mark.process
-def test_simple_internal_model_holds_in_exosystem(tmp_path: Path) -> None:
+def test_simple_internal_model_holds_in_exosystem(flights: FlownAtOnce[dict]) -> None:
     """simple, internal model (CTL_FB 2, IM_GAIN 5, sec. 10.3) in the scaled exosystem force: the hold error
     within the SIMPLE_* bounds, and the force did push it."""
-    res = fly(tmp_path, "si", "simple", _simple_scenario(tmp_path), params={"CTL_FB": 2, "IM_GAIN": 5})
+    res = flights["si"]
     check_mission(res)
     err = hold_errors(res)
     print(f"simple internal model: {err}")
@@ -569,12 +605,12 @@ def test_simple_internal_model_holds_in_exosystem(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.process
-def test_simple_pid_to_internal_model_in_flight(tmp_path: Path) -> None:
+def test_simple_pid_to_internal_model_in_flight(flights: FlownAtOnce[dict]) -> None:
     """simple, cascade PID switched to the internal model 5 s into the hold: across the switch each control's
     5-tick mean moves by no more than the 95th percentile of that statistic elsewhere in the hold (the
     controllers' own activity), the thrust by < 3 % of the weight; the hold stays within the simple bounds
     (x 1.25 horizontally, x 1.5 vertically for the switch transient)."""
-    res = fly(tmp_path, "sw", "simple", _simple_scenario(tmp_path), switch=(5.0, "CTL_FB", 2.0))
+    res = flights["sw"]
     check_mission(res)
     assert res["summary"]["controller_switches"] == 1
     assert res["summary"]["controller"].startswith("internal-model")
@@ -592,17 +628,17 @@ def test_simple_pid_to_internal_model_in_flight(tmp_path: Path) -> None:
 
 # Flapping command at its +-0.25 rad limit (limits.tilt_max) on at most this fraction of the HOLD ticks.
 SAT_FRACTION_MAX = 0.02
+STILL_FB = (1, 2)   # CTL_FB of the still-air flights: cascade PID, internal model
 
 
 @pytest.mark.slow
 @pytest.mark.process
-@pytest.mark.parametrize("fb", [1, 2])
-def test_simple_flapping_does_not_chatter_in_still_air(tmp_path: Path, fb: int) -> None:
+@pytest.mark.parametrize("fb", STILL_FB)
+def test_simple_flapping_does_not_chatter_in_still_air(flights: FlownAtOnce[dict], fb: int) -> None:
     """simple, each controller (CTL_FB 1 cascade PID, 2 internal model), still air: the flapping commands a, b
     sit at their +-0.25 rad limit on fewer than 2 % of the HOLD ticks (the attitude design for the lab wire,
     docs/flight-tests.md: with the direct-mode design they limit-cycle at ~10 Hz)."""
-    res = fly(tmp_path, f"still{fb}", "simple", _scenario(tmp_path / "simple_still.toml", "simple", 300.0),
-              params={"CTL_FB": fb})
+    res = flights[f"still{fb}"]
     check_mission(res)
     assert res["summary"]["controller"].startswith(("cascade-pid", "internal-model")[fb - 1])
     hold = [t for t in res["ticks"] if t.mode == "HOLD"]

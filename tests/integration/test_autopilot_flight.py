@@ -4,7 +4,6 @@ reference) stays within the stated bounds (docs/flight-tests.md)."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -12,6 +11,7 @@ import pytest
 from windlink.mavlink_link import mavlink as M
 
 from support import assert_frame_per_tick, fly_mission, gust_events, gust_scenario, hold_errors
+from support.flights_at_once import FlownAtOnce, selected
 
 pytestmark = [pytest.mark.timeout(150), pytest.mark.process, pytest.mark.slow]
 
@@ -68,19 +68,32 @@ def _check_mission(res: dict, hold_s: float = HOLD_S) -> dict[str, float]:
     return err
 
 
-def test_lockstep_mission_in_gusts(tmp_path: Path) -> None:
-    t0 = time.time()
-    res = _fly(tmp_path, "lock", "lockstep")
+# The two lockstep missions: flight -> (the test that judges it, the autopilot's parameters).
+LOCKSTEP = {"lock": ("test_lockstep_mission_in_gusts", None),
+            "ff": ("test_lockstep_mission_with_feedforward", {"CTL_FF": 2})}   # the inversion feedforward on
+
+
+@pytest.fixture(scope="module")
+def lockstep(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> FlownAtOnce[dict]:
+    """The lockstep missions of the selected tests, flown at once (support/flights_at_once.py); the real-time
+    mission flies after them, alone."""
+    names = selected(request, {f: test for f, (test, _) in LOCKSTEP.items()})
+    dirs = {f: tmp_path_factory.mktemp(f) for f in names}   # here: the factory is not thread-safe
+    return FlownAtOnce({f: (lambda f=f: _fly(dirs[f], f, "lockstep", LOCKSTEP[f][1])) for f in names})
+
+
+def test_lockstep_mission_in_gusts(lockstep: FlownAtOnce[dict]) -> None:
+    res = lockstep["lock"]
     err = _check_mission(res)
-    print(f"lockstep fb: {err}, wall {time.time() - t0:.1f} s")
+    print(f"lockstep fb: {err}")
     assert err["xy_peak"] < BOUND_XY_PEAK and err["xy_rms"] < BOUND_XY_RMS and err["z_peak"] < BOUND_Z_PEAK, err
     # Lockstep: one RC frame per tick, no deadline bookkeeping, nothing rejected on the RC link.
     assert res["run"].summary["rejected"]["pwm_out_of_range"] == 0
     assert res["run"].summary["stale_acks"] == 0
 
 
-def test_lockstep_mission_with_feedforward(tmp_path: Path) -> None:
-    res = _fly(tmp_path, "ff", "lockstep", params={"CTL_FF": 2})   # the inversion feedforward on
+def test_lockstep_mission_with_feedforward(lockstep: FlownAtOnce[dict]) -> None:
+    res = lockstep["ff"]
     err = _check_mission(res)
     print(f"lockstep ff: {err}")
     assert "inversion" in res["summary"]["controller"]

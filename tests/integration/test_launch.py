@@ -4,6 +4,7 @@ process, every port free)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -26,6 +27,7 @@ from support import (
     run_windhover,
     udp_sink,
     windhover_argv,
+    write_scenario,
 )
 
 pytestmark = [pytest.mark.timeout(170), pytest.mark.process]
@@ -118,15 +120,45 @@ def test_direct_mode_is_the_lockstep_stack(compare, direct):
 
 @pytest.mark.slow
 def test_lockstep_flights_are_identical(single, compare):
-    """Two lockstep flights of one case (the fb run alone and the fb case of --compare) give byte-identical
-    flight logs, whatever the scheduling of the processes (docs/protocols.md, "Clocks")."""
+    """Two lockstep flights of one case give byte-identical flight logs, whatever the scheduling of the
+    processes (docs/protocols.md, "Clocks"): the fb run alone, and the fb case of --compare, whose three
+    cases flew at once (the launcher's default in lockstep), each stack on its own ports. (Direct mode, the
+    cases one after the other in one process, is the same flight too: test_direct_mode_is_the_lockstep_stack.)"""
     from sitl.log import group_bytes
+    from windhover.launch import default_workers
 
     for g in ("truth", "pose", "wind0", "rc_in", "rx_out"):
         assert group_bytes(single[0] / "sitl", g) == group_bytes(compare[0] / "fb" / "sitl", g), g
+    cases = [compare[0] / c for c in ("fb", "ff", "ff_ext")]
+    ports = [json.loads((d / "launch.json").read_text())["ports"] for d in cases]
+    assert len({p["rc_udp"] for p in ports}) == 3 and len({p["zenoh_tcp"] for p in ports}) == 3, ports
+    assert all(p["gcs_external_udp"] is None for p in ports), ports
+    if default_workers("lockstep", 3) >= 3:
+        # All three in the air at once: every stack started (launch.json) before the first ended (its summary).
+        started = max((d / "launch.json").stat().st_mtime for d in cases)
+        assert started < min((d / "sitl" / "summary.json").stat().st_mtime for d in cases)
 
 
-def test_bad_names_are_refused_with_the_valid_ones():
+@pytest.mark.slow   # ~3 s of process start-up; the everyday loop is at its budget
+def test_a_failed_case_stops_the_cases_flying_beside_it(tmp_path):
+    """Cases flying at once: one whose simulator cannot start (an unknown airframe) ends the comparison with
+    its LaunchError, and the case beside it is stopped (its simulator ended early, on SIGTERM) rather than
+    flown to the end of its 600 s."""
+    from windhover.launch import LaunchError, case_ports, fly_headless_cases, headless_spec, resolve_names
+
+    sc = write_scenario(tmp_path / "long.toml", "simple", airborne=True, altitude=1.0, duration=600.0)
+    res = resolve_names(str(sc), "", None, None)
+    ports = case_ports(1)[0]
+    good = headless_spec(res, "lockstep", 0, ports, tmp_path / "good")
+    bad = dataclasses.replace(headless_spec(res, "lockstep", 0, ports, tmp_path / "bad"), airframe="nope")
+    with pytest.raises(LaunchError, match="(sitl|autopilot) exited with status 2") as e:
+        fly_headless_cases([good, bad], 300.0, quiet=True, workers=2)
+    assert str(tmp_path / "bad") in str(e.value)
+    summary = json.loads((tmp_path / "good" / "sitl" / "summary.json").read_text())
+    assert summary["t_end_s"] < 600.0, summary
+
+
+def test_bad_names_are_refused_with_the_valid_ones(capsys):
     from windhover.cli import main
 
     cases = [
@@ -144,6 +176,10 @@ def test_bad_names_are_refused_with_the_valid_ones():
         assert want in r.stderr, (argv, r.stderr)
     with pytest.raises(SystemExit):
         main(["launch", "--zenoh-port", "70000"])
+    # Refused before anything is resolved or started (in process: no flight would follow).
+    capsys.readouterr()
+    assert main(["launch", "--headless", "--scenario", "paper-e-gust", "--workers", "0"]) == 2
+    assert "--workers: workers: value 0: a number of stacks >= 1" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- interactive shutdown

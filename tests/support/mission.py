@@ -81,6 +81,9 @@ def fly_mission(tmp: Path, name: str, scenario: Path, airframe: str = "corona", 
         assert a.result == M.MAV_RESULT_ACCEPTED, a
         g.wait(lambda: not g.armed(), 60, "disarm after landing")
         g.wait(lambda: g.last("EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_ON_GROUND, 10, "on ground")
+        # The mode report may follow the disarmed HEARTBEAT by a telemetry pass (and the station's reader may
+        # lag when it shares the interpreter with another flight's): the texts are taken once it is in.
+        g.wait(lambda: any("mode: DISARMED" in t for t in g.texts), 10, "the STATUSTEXT mode: DISARMED")
     finally:
         texts = list(g.texts)
         if lab is not None:
