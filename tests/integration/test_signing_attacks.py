@@ -96,10 +96,15 @@ def _introduce(g: Gcs, what: str = "the vehicle's HEARTBEAT") -> None:
 
 
 def _read_param(g: Gcs, name: str) -> float:
+    """PARAM_REQUEST_READ, re-sent every 2 s as a station does (the parameter protocol's retry), until its
+    PARAM_VALUE arrives (15 s in all): UDP carries either frame at most once."""
     n0 = g.count("PARAM_VALUE")
-    g.conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+    sent = [0.0]
 
     def echo() -> Any:
+        if time.monotonic() - sent[0] > 2.0:
+            g.conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+            sent[0] = time.monotonic()
         with g.lock:
             return next((m for m in g.msgs.get("PARAM_VALUE", [])[n0:] if m.param_id == name), None)
     return g.wait(echo, 15, f"PARAM_VALUE {name}").param_value
