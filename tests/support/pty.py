@@ -94,11 +94,20 @@ class PtyProcess:
                     self._cursor = i + len(what)
                     return seen
                 tail = bytes(self._raw[-2000:])
+                since = self._printed_lines(self._cursor)
             if eof:
-                raise AssertionError(f"the pty closed before {what!r}; last output {tail!r}")
+                raise AssertionError(f"the pty closed before {what!r}; printed since: {since!r}; last output {tail!r}")
             if time.monotonic() > end:
-                raise AssertionError(f"{what!r} not seen in {timeout} s; last output {tail!r}")
+                raise AssertionError(f"{what!r} not seen in {timeout} s; printed since: {since!r}; "
+                                     f"last output {tail!r}")
             time.sleep(0.01)
+
+    def _printed_lines(self, start: int, most: int = 30) -> list[str]:
+        """The console's lines in the raw output after ``start`` without its redrawn status bar (saved-cursor
+        ESC 7 ... ESC 8 blocks), which otherwise fills a failure's tail and hides what was printed."""
+        raw = bytes(self._raw[start:]).decode("utf-8", "replace")
+        lines = ANSI.sub("", re.sub(r"\x1b7.*?\x1b8", "", raw, flags=re.S)).replace("\r", "").split("\n")
+        return [ln for ln in lines if ln.strip()][-most:]
 
     def search(self, pattern: str, timeout: float = 30.0, start: int = 0) -> re.Match[str]:
         """The first match of ``pattern`` in :attr:`text` after ``start``; AssertionError with the tail."""
