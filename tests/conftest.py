@@ -9,12 +9,16 @@ and ``slow``.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from support import DirectRuns
+
+# The consoles the tests start (and their children) keep no readline history in the user's home.
+os.environ.setdefault("WINDHOVER_GCS_HISTORY", os.devnull)
 
 _BY_DIRECTORY = {"hostile": ("process", "slow")}
 _TESTS = Path(__file__).resolve().parent
