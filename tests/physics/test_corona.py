@@ -372,6 +372,8 @@ def test_performance_numbers_are_what_they_claim(model):
     from windhover.experiments import corona_performance as CP
 
     st = CP.static_thrust(model, seconds=1.5)     # 4 rotor-speed time constants (0.35 s)
+    # A plausibility range for a model helicopter of this class, not the measured 1.62 (docs/airframes/corona.md);
+    # the exact properties are the ones below (an equilibrium at full throttle above the weight).
     assert 1.3 < st["thrust_over_weight"] < 2.0
     assert st["supply_power_W"] == pytest.approx(model.params.drive.supply_voltage * st["current_A"], rel=1e-3)
     assert st["rotor_speed_rad_s"] > model.hover.omega
